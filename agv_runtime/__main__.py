@@ -1,0 +1,3 @@
+from agv_runtime.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,87 @@
+"""The `agv` command line: one console script with subcommands.
+
+Each subcommand lives in its own module exposing ``add_arguments(parser)`` and
+``run(args) -> int``; modules are imported only when their command runs, so ``agv --help``
+stays fast and a missing optional dependency of one command does not break the others.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from typing import Sequence
+
+from agv_runtime import __version__
+
+# name -> (module, one-line help). Keep names stable: they are a CLI contract.
+COMMANDS: dict[str, tuple[str, str]] = {
+    "plan": ("agv_runtime.cli.plan", "plan a safe global path with key points on a map"),
+    "bench": ("tools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
+}
+
+
+class CliError(Exception):
+    """A user-facing failure: printed as one line, exit code ``code`` (default 2)."""
+
+    def __init__(self, message: str, code: int = 2):
+        super().__init__(message)
+        self.code = code
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="agv", description="agv-runtime: onboard AGV software")
+    parser.add_argument("--version", action="version", version=f"agv-runtime {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name, (module, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.set_defaults(_module=module)
+        # Only the chosen command's module is imported (see module docstring).
+        p.set_defaults(_needs_args=True)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    from agv_runtime.config import ConfigError
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    # First pass finds the command; the second parses its own arguments.
+    known, _ = parser.parse_known_args(argv)
+    if not getattr(known, "command", None):
+        parser.print_help()
+        return 2
+    module = importlib.import_module(COMMANDS[known.command][0])
+    sub_parser = argparse.ArgumentParser(prog=f"agv {known.command}", description=COMMANDS[known.command][1])
+    module.add_arguments(sub_parser)
+    idx = argv.index(known.command)
+    args = sub_parser.parse_args(argv[idx + 1 :])
+    try:
+        return int(module.run(args) or 0)
+    except ConfigError as exc:
+        print(f"agv {known.command}: config error: {exc}", file=sys.stderr)
+        return 2
+    except CliError as exc:
+        print(f"agv {known.command}: {exc}", file=sys.stderr)
+        return exc.code
+    except KeyboardInterrupt:
+        return 130
+
+
+def add_config_arguments(parser: argparse.ArgumentParser) -> None:
+    """The `--config FILE` and repeatable `--set dotted.key=value` every subcommand takes."""
+    parser.add_argument("--config", metavar="FILE", help="YAML config file (default: built-in defaults)")
+    parser.add_argument(
+        "--set",
+        dest="overrides",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override one config key; the value is parsed as YAML (repeatable)",
+    )
+
+
+def config_from_args(args: argparse.Namespace):
+    from agv_runtime.config import load_config
+
+    return load_config(args.config, args.overrides)

@@ -1,0 +1,56 @@
+"""The one config schema shared by every subcommand."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Optional, Sequence
+
+from agv_runtime.config.loader import load
+from agv_runtime.config.sections.can import CanConfig, DrivesConfig
+from agv_runtime.config.sections.control import ControlConfig
+from agv_runtime.config.sections.lidar import LidarConfig
+from agv_runtime.config.sections.localization import LocalizationConfig
+from agv_runtime.config.sections.mission import MapConfig, MissionConfig
+from agv_runtime.config.sections.planner import PlannerConfig
+from agv_runtime.config.sections.recorder import RecorderConfig
+from agv_runtime.config.sections.robot import RobotConfig
+from agv_runtime.config.sections.safety import SafetyConfig
+from agv_runtime.config.sections.telemetry import TelemetryConfig
+
+
+@dataclass(frozen=True)
+class Config:
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    control: ControlConfig = field(default_factory=ControlConfig)
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    can: CanConfig = field(default_factory=CanConfig)
+    drives: DrivesConfig = field(default_factory=DrivesConfig)
+    safety: SafetyConfig = field(default_factory=SafetyConfig)
+    recorder: RecorderConfig = field(default_factory=RecorderConfig)
+    telemetry: TelemetryConfig = field(default_factory=TelemetryConfig)
+    localization: LocalizationConfig = field(default_factory=LocalizationConfig)
+    map: MapConfig = field(default_factory=MapConfig)
+    mission: MissionConfig = field(default_factory=MissionConfig)
+    # Folder of the loaded file, for resolving relative paths (not a YAML key).
+    base_dir: Path = field(default=Path("."), metadata={"internal": True}, compare=False)
+
+
+def load_config(path: Optional[str | Path] = None, overrides: Sequence[str] = ()) -> Config:
+    """Load ``path`` (or the defaults) with ``--set`` overrides; raises ConfigError on bad input."""
+    cfg = load(Config, path, overrides)
+    base = Path(path).resolve().parent if path is not None else Path.cwd()
+    return _with_base(cfg, base)
+
+
+def _with_base(cfg: Config, base: Path) -> Config:
+    import dataclasses
+
+    return dataclasses.replace(cfg, base_dir=base)
+
+
+def resolve_path(cfg: Config, value: str | Path) -> Path:
+    """A path from the config, relative to the config file's folder."""
+    p = Path(value)
+    return p if p.is_absolute() else (cfg.base_dir / p)

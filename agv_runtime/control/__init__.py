@@ -1,0 +1,1 @@
+"""Pure control logic: kinematics, odometry, safety rules."""

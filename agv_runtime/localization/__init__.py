@@ -1,0 +1,1 @@
+"""Pose estimation: wheel odometry and map-based localization behind one interface."""

@@ -1,0 +1,46 @@
+"""The pose-estimation interface the runtime talks to.
+
+Wheel odometry and the map-based localizer both implement it, so the control loop never knows
+which one it has. Pure: time is passed in, no clocks or I/O.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional, Protocol
+
+from agv_runtime.types import Pose2D, Scan
+
+
+@dataclass(frozen=True)
+class PoseEstimate:
+    """Pose of the robot in the map frame at time ``stamp`` (s), with a confidence in [0, 1]."""
+
+    pose: Pose2D
+    stamp: float
+    confidence: float = 1.0
+    v: float = 0.0  # measured body speed (m/s)
+    omega: float = 0.0  # measured turn rate (rad/s)
+
+
+@dataclass(frozen=True)
+class WheelOdometry:
+    """Cumulative wheel travel at time ``stamp``: arc length of each wheel (m), wrap-free."""
+
+    stamp: float
+    left_m: float
+    right_m: float
+
+
+class PoseEstimator(Protocol):
+    def reset(self, pose: Pose2D, stamp: float) -> None:
+        """Set the pose (initial pose or an operator's correction)."""
+
+    def update_odometry(self, odom: WheelOdometry) -> None:
+        """Integrate new cumulative wheel travel."""
+
+    def update_scan(self, scan: Scan) -> None:
+        """Correct with a scan (a no-op for pure odometry)."""
+
+    def estimate(self) -> Optional[PoseEstimate]:
+        """The newest estimate, or None before the first reset."""

@@ -1,0 +1,1 @@
+"""MCAP recording of everything the runtime sees and does."""

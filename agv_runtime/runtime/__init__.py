@@ -1,0 +1,1 @@
+"""The asyncio shell: composes drivers, the planner core, recorder and telemetry."""

@@ -1,0 +1,1 @@
+"""Zenoh telemetry: state publishing, remote commands, liveliness."""

@@ -1,0 +1,17 @@
+# The paper's simulation (Sec. 6): robot diameter 0.5 m, 0.5 m/s, 0.8 rad/s, T = 0.05 s.
+# Everything on 127.0.0.1 and the python-can virtual bus.
+robot:
+  radius: 0.25
+  v_max: 0.5
+  omega_max: 0.8
+control:
+  period: 0.05
+lidar:
+  host: 127.0.0.1
+  port: 2111
+  dialect: cola-a
+can:
+  interface: virtual
+  channel: agv-sim
+telemetry:
+  robot_id: sim1

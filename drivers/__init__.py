@@ -1,0 +1,1 @@
+"""Device drivers: protocol codecs (pure) and thin asyncio clients."""

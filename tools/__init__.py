@@ -1,0 +1,1 @@
+"""Tools around the runtime: mock devices, simulator, replay, monitor, benchmarks."""

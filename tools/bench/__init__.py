@@ -1,0 +1,1 @@
+"""Benchmarks (`agv bench NAME`): figures as JSON, never timed assertions in tests."""
