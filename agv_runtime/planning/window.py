@@ -1,0 +1,131 @@
+"""The planning window of the adaptive-window local planner (paper §3.2 and §3.5, eq. 8, 18-23).
+
+All functions are pure and vectorised over the beams. Frames: robot frame, REP-103, beam angles
+``angle_min + k * angle_increment`` (rad, CCW, 0 = heading, so Phi_rob = 0); distances in
+metres. ``angle_increment`` must be positive (beams ordered clockwise-to-counter-clockwise).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+# Beam counting in the widening tolerates this much rounding in theta / dPhi.
+_BEAM_EPS = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class WindowView:
+    """The window of one period.
+
+    ``dw``: widened window distance per beam (m, <= r_win). ``free``: beam is in Psi_path
+    (``dw == r_win``). ``starts`` / ``ends``: first and last beam index (inclusive) of each
+    travelable run Psi_path1, Psi_path2, ... in increasing angle order.
+    """
+
+    dw: np.ndarray
+    free: np.ndarray
+    starts: np.ndarray
+    ends: np.ndarray
+    r_win: float
+
+    @property
+    def region_count(self) -> int:
+        return int(self.starts.size)
+
+
+def effective_ranges(ranges: np.ndarray, valid: np.ndarray, range_min: float, range_max: float,
+                     invalid_beams: str = "free") -> np.ndarray:
+    """Ranges with invalid beams replaced.
+
+    **[decision]** (paper §3) returns flagged invalid or below the minimum range count as d_max
+    (no echo) with ``invalid_beams="free"``; with ``"obstacle"`` they count as an obstacle at
+    ``range_min``.
+    """
+    ok = valid & (ranges >= range_min)
+    fill = range_max if invalid_beams == "free" else range_min
+    return np.where(ok, ranges, fill)
+
+
+def clip_to_window(ranges: np.ndarray, r_win: float) -> np.ndarray:
+    """§3.2 step 1: ``dw_i = min(d_i, r_win)``."""
+    return np.minimum(ranges, r_win)
+
+
+def widen_obstacles(dw: np.ndarray, r_win: float, r_rob: float, angle_increment: float) -> np.ndarray:
+    """§3.2 step 2: widen obstacle edges by the robot radius.
+
+    For an obstacle beam j (``dw_j < r_win``) whose neighbour j+1 is free, every beam in
+    ``[Phi_j, Phi_j + atan(r_rob / dw_j)]`` gets dw_j; likewise toward j-1 on the other side.
+    **[decision]** "gets dw_j" means ``dw = min(dw, dw_j)``: widening never moves a nearer
+    obstacle farther away. Edges are found on the un-widened distances.
+    """
+    n = dw.size
+    out = dw.copy()
+    if n < 2:
+        return out
+    obst = dw < r_win
+    up = np.flatnonzero(obst[:-1] & ~obst[1:])  # j obstacle, j+1 free: widen toward +angle
+    down = np.flatnonzero(~obst[:-1] & obst[1:]) + 1  # j obstacle, j-1 free: widen toward -angle
+    if up.size == 0 and down.size == 0:
+        return out
+    j = np.concatenate([up, down])
+    direction = np.concatenate([np.ones(up.size, np.int64), -np.ones(down.size, np.int64)])
+    dj = dw[j]
+    theta = np.arctan2(r_rob, dj)  # atan(r_rob / dw_j), also defined for dw_j = 0
+    count = np.floor(theta / angle_increment + _BEAM_EPS).astype(np.int64)
+    count = np.minimum(count, n)
+    width = int(count.max()) + 1
+    offsets = np.arange(width, dtype=np.int64)
+    idx = j[:, None] + direction[:, None] * offsets[None, :]
+    keep = (offsets[None, :] <= count[:, None]) & (idx >= 0) & (idx < n)
+    np.minimum.at(out, idx[keep], np.broadcast_to(dj[:, None], idx.shape)[keep])
+    return out
+
+
+def travelable_runs(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. 8 split: (starts, ends) inclusive beam indices of the contiguous runs of ``free``."""
+    edges = np.diff(np.concatenate(([0], free.view(np.int8), [0])))
+    starts = np.flatnonzero(edges == 1)
+    ends = np.flatnonzero(edges == -1) - 1
+    return starts, ends
+
+
+def build_window(ranges: np.ndarray, r_win: float, r_rob: float, angle_increment: float) -> WindowView:
+    """Steps 1-3 of §3.2 on effective ranges (see :func:`effective_ranges`)."""
+    dw = widen_obstacles(clip_to_window(ranges, r_win), r_win, r_rob, angle_increment)
+    free = dw == r_win  # exact: dw is min(d, r_win), so open beams hold r_win itself (eq. 8)
+    starts, ends = travelable_runs(free)
+    return WindowView(dw=dw, free=free, starts=starts, ends=ends, r_win=float(r_win))
+
+
+def psi_measure(angles: np.ndarray, free: np.ndarray, k_psi: float) -> float:
+    """Eq. 18: ``|Psi|_t = sum_{i in Psi_path} k_Psi cos(min(|Phi_i - Phi_rob|, pi/2))``, Phi_rob = 0."""
+    a = np.minimum(np.abs(angles[free]), 0.5 * np.pi)
+    return float(k_psi * np.sum(np.cos(a)))
+
+
+def window_change(psi: float, psi_1: float, psi_2: float, dr_min: float, dr_max: float) -> float:
+    """Eq. 21-23: dr_min below |Psi|_1, dr_max above |Psi|_2, the line through both in between."""
+    if psi < psi_1:
+        return dr_min
+    if psi > psi_2:
+        return dr_max
+    return (dr_max - dr_min) / (psi_2 - psi_1) * (psi - psi_2) + dr_max
+
+
+def window_bounds(r_win_min: float, r_win_max: float, r_rob: float, d_max: float) -> tuple[float, float]:
+    """Eq. 20 bounds: [r_win_min, r_win_max] narrowed to lie strictly inside (r_rob, d_max).
+
+    If the scanner's d_max is below r_win_min, hi < lo and :func:`next_window` lets d_max win.
+    """
+    lo = max(r_win_min, math.nextafter(r_rob, math.inf))
+    hi = min(r_win_max, math.nextafter(d_max, -math.inf))
+    return lo, hi
+
+
+def next_window(r_win: float, dr: float, lo: float, hi: float) -> float:
+    """Eq. 19-20: ``r_win(t+1) = r_win(t) + dr`` kept inside [lo, hi] (see :func:`window_bounds`)."""
+    return float(min(max(r_win + dr, lo), hi))
