@@ -196,9 +196,9 @@ def test_eq16_17_with_every_limit():
     assert down.v == pytest.approx(0.45) and down.omega == pytest.approx(-0.1)
     same = limit_acceleration(VelocityCommand(0.31, 0.02), VelocityCommand(0.3, 0.0), 1.0, 2.0, T)
     assert same == VelocityCommand(0.31, 0.02)
-    # Goal braking: sqrt(2 a (d - tol)).
-    assert goal_braking_speed(0.7, 0.2, 1.0) == pytest.approx(1.0)
-    assert goal_braking_speed(0.25, 0.2, 1.0) == pytest.approx(math.sqrt(0.1))
+    # Goal braking: sqrt(a (d - tol)), i.e. braking at a / 2.
+    assert goal_braking_speed(0.7, 0.2, 1.0) == pytest.approx(math.sqrt(0.5))
+    assert goal_braking_speed(0.45, 0.2, 2.0) == pytest.approx(math.sqrt(0.5))
     assert goal_braking_speed(0.1, 0.2, 1.0) == 0.0
 
 

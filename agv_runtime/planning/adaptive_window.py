@@ -12,13 +12,17 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 from agv_runtime.config.sections.planner_local import LocalPlannerConfig
 from agv_runtime.config.sections.robot import RobotConfig
 from agv_runtime.planning.direction import DirectionChoice, beam_index, choose_direction, in_field_of_view
+from agv_runtime.planning.clearance import clearance_speed, corridor_free_distance, near_field_blocked
 from agv_runtime.planning.velocity import goal_braking_speed, paper_velocity
 from agv_runtime.planning.window import (
     WindowView,
     build_window,
+    travelable_runs,
     effective_ranges,
     next_window,
     psi_measure,
@@ -34,7 +38,8 @@ class LocalDecision:
 
     ``command`` is eq. 16-17 with the paper's limits (and goal braking), before the
     acceleration limit. ``psi`` = |Psi|_t (eq. 18), ``dr`` = Delta r_win (eq. 21-23),
-    ``r_win_next`` = r_win(t+1) (eq. 19-20), ``dw_rob`` = window distance on the heading (m).
+    ``r_win_next`` = r_win(t+1) (eq. 19-20), ``dw_rob`` = window distance on the heading (m),
+    ``free_ahead`` = the disk's free straight-ahead distance (m, inf if not computed or clear).
     """
 
     choice: DirectionChoice
@@ -44,6 +49,7 @@ class LocalDecision:
     r_win_next: float
     dw_rob: float
     at_min_window: bool
+    free_ahead: float = math.inf
 
 
 def check_scan(scan: Scan) -> None:
@@ -67,15 +73,37 @@ class AdaptiveWindowPlanner:
         return window_bounds(self.cfg.r_win_min, self.cfg.r_win_max, self.robot.radius, scan.range_max)
 
     def window(self, scan: Scan, r_win: float) -> WindowView:
-        """§3.2: clipped and widened window distances and the travelable runs (eq. 8)."""
+        """§3.2: clipped and widened window distances and the travelable runs (eq. 8).
+
+        Beyond the paper (config ``near_field``): beams the disk cannot drive along because of a
+        near return are taken out of Psi_path (see :mod:`.clearance`); ``dw`` is unchanged.
+        """
         ranges = effective_ranges(scan.ranges, scan.valid, scan.range_min, scan.range_max, self.cfg.invalid_beams)
-        return build_window(ranges, r_win, self.robot.radius, scan.angle_increment)
+        view = build_window(ranges, r_win, self.robot.radius, scan.angle_increment)
+        if not self.cfg.near_field:
+            return view
+        ok = scan.valid & (scan.ranges >= scan.range_min)
+        blocked = near_field_blocked(scan.ranges, ok, scan.angle_increment, self.clearance_radius,
+                                     self.cfg.near_field_range)
+        if not blocked.any():
+            return view
+        free = view.free & ~blocked
+        starts, ends = travelable_runs(free)
+        return WindowView(dw=view.dw, free=free, starts=starts, ends=ends, r_win=view.r_win, blocked=blocked)
+
+    @property
+    def clearance_radius(self) -> float:
+        """Disk radius of the clearance checks: robot.radius + planner.local.safety_margin (m)."""
+        return self.robot.radius + self.cfg.safety_margin
 
     def decide(self, view: WindowView, scan: Scan, dist: float, theta_gr: float,
                final_goal: bool) -> LocalDecision:
         """§3.3-3.5 for subgoal distance ``dist`` = |RG_t| (m) and bearing ``theta_gr`` (rad).
 
         ``final_goal``: G_t is the goal G (goal braking applies, see config ``goal_braking``).
+        Beyond the paper, after eq. 16-17: the clearance limit (config ``clearance_limit``) and
+        goal braking may lower v; the acceleration limit is the caller's (it needs the last
+        command).
         """
         cfg = self.cfg
         angles = scan.angles
@@ -88,6 +116,12 @@ class AdaptiveWindowPlanner:
             dw_rob = 0.0
         cmd = paper_velocity(choice.phi_star, dw_rob, dist, choice.subgoal_in_region, cfg.k_v, cfg.k_omega,
                              self.period, self.robot.v_max, self.robot.omega_max, choice.turn_in_place)
+        free = math.inf
+        if cfg.clearance_limit and cmd.v > 0.0:
+            free = self.free_ahead(scan)
+            cap = clearance_speed(free, cfg.k_v, self.robot.acc_max)
+            if cmd.v > cap:
+                cmd = VelocityCommand(cap, cmd.omega)
         if final_goal and cfg.goal_braking:
             brake = goal_braking_speed(dist, cfg.goal_tolerance, self.robot.acc_max)
             if cmd.v > brake:
@@ -98,7 +132,15 @@ class AdaptiveWindowPlanner:
         lo, hi = self.window_bounds(scan)
         r_next = next_window(view.r_win, dr, lo, hi)
         at_min = view.r_win <= min(lo, hi) + 1e-12
-        return LocalDecision(choice, cmd, psi, dr, r_next, dw_rob, at_min)
+        return LocalDecision(choice, cmd, psi, dr, r_next, dw_rob, at_min, free)
+
+    def free_ahead(self, scan: Scan) -> float:
+        """Free straight-ahead distance (m) of the disk robot.radius + planner.local.safety_margin
+        among the scan's valid returns (beyond the paper, see :func:`clearance_speed`)."""
+        ok = scan.valid & (scan.ranges >= scan.range_min)
+        r = scan.ranges[ok]
+        a = scan.angles[ok]
+        return corridor_free_distance(r * np.cos(a), r * np.sin(a), self.clearance_radius)
 
 
 def subgoal_polar(x: float, y: float, theta: float, gx: float, gy: float) -> tuple[float, float]:

@@ -112,7 +112,8 @@ def choose_direction(
 
     1. **[decision]** subgoal bearing ``theta_gr`` outside the field of view: turn in place
        toward it (``phi_star = theta_gr``).
-    2. ``|RG_t| < r_win`` and ``|RG_t| < dw_t``: the subgoal is in plain sight, Phi* = Phi_t.
+    2. ``|RG_t| < r_win`` and ``|RG_t| < dw_t``: the subgoal is in plain sight, Phi* = Phi_t
+       (unless the near-field disk check blocks beam t, beyond the paper).
     3. **[decision]** Psi_path empty: turn in place toward :func:`widest_opening`, or toward
        the subgoal when nothing is open.
     4. Eq. 12-15: Phi* = k_Gt Phi*_Gt + k_saf Phi*_saf + k_smo Phi*_smo inside Psi(Phi*).
@@ -124,7 +125,8 @@ def choose_direction(
         return DirectionChoice(OUTSIDE_FOV, float(theta_gr), turn_in_place=True)
     t = beam_index(theta_gr, angle_min, angle_increment, n)
     phi_t = float(angles[t])
-    if dist < view.r_win and dist < float(view.dw[t]):
+    near_blocked = view.blocked is not None and bool(view.blocked[t])
+    if dist < view.r_win and dist < float(view.dw[t]) and not near_blocked:
         return DirectionChoice(DIRECT, phi_t, phi_t=phi_t, beam_t=t,
                                region=region_of(t, view.starts, view.ends), subgoal_in_region=True)
     if view.starts.size == 0:

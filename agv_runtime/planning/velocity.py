@@ -41,12 +41,14 @@ def paper_velocity(
 
 
 def goal_braking_speed(dist: float, goal_tolerance: float, acc_max: float) -> float:
-    """Beyond the paper: the speed from which ``acc_max`` stops the robot at the tolerance circle.
+    """Beyond the paper: a braking profile that ends at the goal's tolerance circle.
 
-    ``sqrt(2 * acc_max * max(|RG| - goal_tolerance, 0))`` (m/s). Applied on the final goal only,
-    so that the acceleration limit does not carry the robot past the goal.
+    ``sqrt(acc_max * max(|RG| - goal_tolerance, 0))`` (m/s): constant deceleration acc_max / 2,
+    half of what the acceleration limit allows, so the sampled command can follow it and the
+    robot crosses the circle at no more than about acc_max * T (the final stop is then within
+    one acceleration step). Applied on the final goal only.
     """
-    return math.sqrt(2.0 * acc_max * max(dist - goal_tolerance, 0.0))
+    return math.sqrt(acc_max * max(dist - goal_tolerance, 0.0))
 
 
 def limit_acceleration(cmd: VelocityCommand, previous: VelocityCommand, acc_max: float,
@@ -57,3 +59,4 @@ def limit_acceleration(cmd: VelocityCommand, previous: VelocityCommand, acc_max:
     v = min(max(cmd.v, previous.v - dv), previous.v + dv)
     omega = min(max(cmd.omega, previous.omega - dw), previous.omega + dw)
     return VelocityCommand(float(v), float(omega))
+

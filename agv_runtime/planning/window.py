@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -22,7 +23,8 @@ class WindowView:
 
     ``dw``: widened window distance per beam (m, <= r_win). ``free``: beam is in Psi_path
     (``dw == r_win``). ``starts`` / ``ends``: first and last beam index (inclusive) of each
-    travelable run Psi_path1, Psi_path2, ... in increasing angle order.
+    travelable run Psi_path1, Psi_path2, ... in increasing angle order. ``blocked``: beams taken
+    out of Psi_path by the near-field disk check (beyond the paper, None when not applied).
     """
 
     dw: np.ndarray
@@ -30,6 +32,7 @@ class WindowView:
     starts: np.ndarray
     ends: np.ndarray
     r_win: float
+    blocked: Optional[np.ndarray] = None
 
     @property
     def region_count(self) -> int:

@@ -68,9 +68,21 @@ class LocalPlannerConfig:
     )
     goal_braking: bool = spec(
         True,
-        doc="beyond the paper: on the final goal v <= sqrt(2 robot.acc_max (|RG| - goal_tolerance)) "
-        "so the acceleration limit can stop the robot inside the tolerance",
+        doc="beyond the paper: on the final goal v <= sqrt(robot.acc_max (|RG| - goal_tolerance)) "
+        "(braking at acc_max / 2) so the acceleration limit can stop the robot inside the tolerance",
     )
+    clearance_limit: bool = spec(
+        True,
+        doc="beyond the paper: v <= min(k_v f, sqrt(2 robot.acc_max f)), f = free straight-ahead distance "
+        "of the disk robot.radius + safety_margin among the scan points",
+    )
+    near_field: bool = spec(
+        True,
+        doc="beyond the paper: beams the disk robot.radius + safety_margin cannot drive along because of "
+        "a return nearer than near_field_range leave Psi_path (exact asin widening close up)",
+    )
+    near_field_range: float = spec(1.0, gt=0.0, doc="range (m) of the near-field disk check")
+    safety_margin: float = spec(0.05, ge=0.0, doc="extra radius (m) of the disk of clearance_limit and near_field")
     replan: ReplanConfig = field(default_factory=ReplanConfig)
 
     def validate(self) -> None:
