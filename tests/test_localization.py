@@ -301,3 +301,24 @@ def test_make_pose_estimator_and_config_checks(world):
         load_config(None, ["localization.recover_confidence=0.1"])
     with pytest.raises(ConfigError, match="localization.global_search_linear"):
         load_config(None, ["localization.global_search_linear=5"])
+
+
+def test_initial_pose_command_parsing(world):
+    from agv_runtime.localization.initial_pose import InitialPoseError, parse_initial_pose
+
+    grid, _ = world
+    cmd = parse_initial_pose(b'{"x": 6.5, "y": 12.0, "theta": 7.0}', grid)
+    assert cmd.pose.x == 6.5 and cmd.pose.theta == pytest.approx(7.0 - 2 * math.pi) and cmd.rough is None
+    assert parse_initial_pose('{"x": 6.5, "y": 12.0, "rough": true}').pose.theta == 0.0
+    for bad, reason in [
+        (b"{x", "not valid JSON"),
+        (b"[1, 2]", "JSON object"),
+        (b'{"x": 1, "y": 2}', "theta is required"),
+        (b'{"x": "1", "y": 2, "theta": 0}', "x must be a finite number"),
+        (b'{"x": 1, "y": 2, "theta": 0, "z": 1}', "unknown key 'z'"),
+        (b'{"x": 1, "y": 2, "theta": 0, "rough": 1}', "rough must be"),
+        (b'{"x": -1, "y": 2, "theta": 0}', "outside the map"),
+        (b'{"x": 0.1, "y": 5, "theta": 0}', "inside an obstacle"),
+    ]:
+        with pytest.raises(InitialPoseError, match=reason):
+            parse_initial_pose(bad, grid)

@@ -12,6 +12,7 @@ import json
 
 BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
+    "localize": ("tools.bench.localize", "scan-match localizer update time per 541-beam scan"),
 }
 
 

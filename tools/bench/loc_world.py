@@ -62,18 +62,19 @@ class GridRayCaster:
         self.clearance = ndimage.distance_transform_edt(~self.occupied) * grid.resolution - grid.resolution * 0.71
 
     def _lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        i, j = self.grid.world_to_cell(x, y)
-        inside = self.grid.in_bounds(i, j)
-        ic = np.clip(i, 0, self.grid.width - 1)
-        jc = np.clip(j, 0, self.grid.height - 1)
-        return inside, self.occupied[jc, ic] & inside, self.clearance[jc, ic]
+        g = self.grid
+        i = np.floor((x - g.origin_x) / g.resolution).astype(np.int64)
+        j = np.floor((y - g.origin_y) / g.resolution).astype(np.int64)
+        inside = (i >= 0) & (i < g.width) & (j >= 0) & (j < g.height)
+        flat = np.where(inside, j * g.width + i, 0)
+        return inside, self.occupied.ravel()[flat] & inside, self.clearance.ravel()[flat]
 
     def cast(self, x: float, y: float, angles: np.ndarray, range_max: float = 20.0, range_min: float = 0.05) -> np.ndarray:
         """Ranges (m) from (x, y) along map-frame ``angles``; NaN where nothing is hit."""
         angles = np.asarray(angles, dtype=np.float64)
         dx, dy = np.cos(angles), np.sin(angles)
         r = np.full(angles.shape, range_min)
-        out = np.full(angles.shape, np.nan)
+        hit_r = np.full(angles.shape, np.nan)
         active = np.arange(angles.size)
         quarter = self.grid.resolution * 0.25
         for _ in range(20000):
@@ -81,22 +82,21 @@ class GridRayCaster:
                 break
             ra = r[active]
             inside, occ, clear = self._lookup(x + ra * dx[active], y + ra * dy[active])
-            hit = occ
-            gone = (~inside) | (ra > range_max)
-            # Bisection between the last free sample and the hit.
-            if hit.any():
-                h = active[hit]
-                lo = np.maximum(r[h] - quarter, range_min)
-                hi = r[h].copy()
-                for _ in range(8):
-                    mid = 0.5 * (lo + hi)
-                    _, o, _ = self._lookup(x + mid * dx[h], y + mid * dy[h])
-                    hi = np.where(o, mid, hi)
-                    lo = np.where(o, lo, mid)
-                out[h] = hi
-            keep = ~(hit | gone)
+            hit_r[active[occ]] = ra[occ]
+            keep = ~(occ | ~inside | (ra > range_max))
             active = active[keep]
             r[active] += np.maximum(clear[keep], quarter)
+        # Bisection between the last free sample (at most a quarter cell back) and the hit.
+        h = np.flatnonzero(np.isfinite(hit_r))
+        hi = hit_r[h]
+        lo = np.maximum(hi - quarter, range_min)
+        for _ in range(8):
+            mid = 0.5 * (lo + hi)
+            _, o, _ = self._lookup(x + mid * dx[h], y + mid * dy[h])
+            hi = np.where(o, mid, hi)
+            lo = np.where(o, lo, mid)
+        out = np.full(angles.shape, np.nan)
+        out[h] = hi
         out[out > range_max] = np.nan
         return out
 
