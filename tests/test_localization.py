@@ -322,3 +322,62 @@ def test_initial_pose_command_parsing(world):
     ]:
         with pytest.raises(InitialPoseError, match=reason):
             parse_initial_pose(bad, grid)
+
+
+def test_single_outlier_is_gated_but_a_consistent_shift_is_followed(world):
+    grid, caster = world
+    pose = Pose2D(6.5, 12.0, 0.3)
+    pushed = Pose2D(6.62, 11.95, 0.32)  # the robot was pushed while standing
+    loc = ScanMatchLocalizer(grid, dataclasses.replace(CFG, update_period=0.0), TRACK)
+    loc.reset(pose, 0.0, rough=False)
+    loc.update_odometry(WheelOdometry(0.0, 0.0, 0.0))
+    rng = np.random.default_rng(3)
+    for k in range(5):
+        loc.update_scan(caster.scan(pose, stamp=0.1 * k, rng=rng, noise_std=0.015))
+    loc.update_scan(caster.scan(pushed, stamp=0.5, rng=rng, noise_std=0.015))  # one outlier
+    assert loc.status().rejected == 1
+    assert pose_error(loc.estimate().pose, pose)[0] < 0.01
+    for k in range(6, 9):
+        loc.update_scan(caster.scan(pose, stamp=0.1 * k, rng=rng, noise_std=0.015))
+    assert pose_error(loc.estimate().pose, pose)[0] < 0.01
+    for k in range(9, 12):  # now it persists
+        loc.update_scan(caster.scan(pushed, stamp=0.1 * k, rng=rng, noise_std=0.015))
+    assert pose_error(loc.estimate().pose, pushed)[0] < 0.01 and not loc.lost
+
+
+def test_tracks_with_unmapped_obstacles_in_view(world):
+    """Boxes and people that are not on the map hide part of every scan; the pose holds."""
+    grid, _ = world
+    occ = grid.occupancy.copy()
+    rng = np.random.default_rng(11)
+    for _ in range(16):  # unknown obstacles along the aisle the robot drives
+        cx, cy = rng.uniform(2.0, 15.0), rng.choice([17.8, 19.4])
+        i, j = int(cx / grid.resolution), int(cy / grid.resolution)
+        occ[j - 3 : j + 3, i - 3 : i + 3] = OCCUPIED
+    world_grid = GridMap(occ, grid.resolution, grid.origin_x, grid.origin_y)
+    caster = GridRayCaster(world_grid)
+    run = waypoint_drive(Pose2D(1.5, 18.6, 0.0), [(15.0, 18.6)], 0.8, 0.8, 0.02, TRACK)
+    loc = ScanMatchLocalizer(grid, CFG, TRACK)
+    loc.reset(run[0][1], 0.0, rough=False)
+    corruptor = OdometryCorruptor(OdometryNoiseParams(scale_std=0.02, track_bias=0.01, noise_std=0.005, seed=2))
+    errors, scores = [], []
+    for _, pose in drive((world_grid, caster), loc, run, corruptor):
+        errors.append(pose_error(loc.estimate().pose, pose)[0])
+        scores.append(loc.status().match_score)
+    assert min(scores) < 0.9  # the clutter is really in the scans
+    assert max(errors) < 0.05 and not loc.lost and loc.confidence > 0.5
+
+
+def test_match_covariance_is_large_along_a_featureless_corridor():
+    occ = np.zeros((60, 800), dtype=np.int8)
+    occ[:4, :] = OCCUPIED
+    occ[-4:, :] = OCCUPIED  # two long parallel walls, nothing else: x is unobservable
+    grid = GridMap(occ, 0.05, 0.0, 0.0)
+    caster = GridRayCaster(grid)
+    truth = Pose2D(20.0, 1.5, 0.0)
+    scan = caster.scan(truth, range_max=8.0)  # walls end beyond range: no end caps in view
+    field = likelihood_field_for(grid, CFG.sigma, CFG.max_distance, 4, 1.0)
+    res = CorrelativeScanMatcher(field).match(scan.points(), Pose2D(20.05, 1.55, 0.02), SearchWindow(0.2, 0.1))
+    sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
+    assert abs(res.pose.y - truth.y) < 0.01 and abs(res.pose.theta) < 0.005
+    assert sx > 50 * sy

@@ -10,18 +10,20 @@ How it works
   adds noise proportional to the wheel travel (``odom_noise`` per sqrt(m)); each accepted scan
   match is a full-pose measurement whose covariance comes from the matcher (point-to-surface
   normal matrix, with ``match_std_*`` floors). A correction outside the ``innovation_gate`` is
-  rejected while tracking, so a single bad match cannot teleport the robot.
+  rejected while tracking, so a single bad match cannot teleport the robot; the rejection widens
+  the covariance by the disagreement, so a second match that agrees with the first is taken.
 - A scan is placed at its own stamp by interpolating the odometry history, so a scan that is a
   few ticks old corrects the pose it was taken from.
 - Confidence: each matched scan's score (mean likelihood in [0, 1]) maps linearly from
   ``score_floor`` (0) to ``score_good`` (1), smoothed with time constant
   ``confidence_time_constant``. Below ``min_confidence`` for ``lost_time`` -> ``lost`` (the
   safety supervisor stops the robot); it clears when confidence is back at ``recover_confidence``.
-- Searching: after a rough reset, after a tracking match scoring below ``min_match_score`` (the
-  pose may have left the tracking window) and while lost, each scan runs the global search (the
+- Searching: after a rough reset and while lost, each matched scan runs the global search (the
   wide window around the current estimate); a result scoring at least ``accept_score`` is taken
   as the pose outright and tracking resumes. A search that finds nothing that good counts as
-  confidence 0 for that scan.
+  confidence 0 for that scan. While tracking, a scan whose match scores below
+  ``min_match_score`` (the pose may have left the tracking window: slip, a bump) is searched
+  again in the wide window, and taken from there only at ``accept_score``.
 """
 
 from __future__ import annotations
@@ -55,7 +57,7 @@ class LocalizationStatus:
     ``match_score``: score of the newest matched scan (None before the first).
     ``std_x``/``std_y`` (m), ``std_theta`` (rad): square roots of the filter covariance diagonal.
     Counters: scans matched, corrections applied, corrections rejected by the gate, scans skipped
-    (rate limit), scans with too few points.
+    (rate limit), scans with too few points, tracking matches searched again in the wide window.
     """
 
     stamp: float
@@ -72,6 +74,7 @@ class LocalizationStatus:
     rejected: int
     skipped: int
     sparse: int
+    widened: int
 
     def as_dict(self) -> dict:
         return dict(self.__dict__)
@@ -112,7 +115,7 @@ class ScanMatchLocalizer:
         self._last_scan_stamp: Optional[float] = None
         self._last_match: Optional[MatchResult] = None
         self._last_match_stamp: Optional[float] = None
-        self._counts = {"matched": 0, "corrected": 0, "rejected": 0, "skipped": 0, "sparse": 0}
+        self._counts = {"matched": 0, "corrected": 0, "rejected": 0, "skipped": 0, "sparse": 0, "widened": 0}
 
     # -- PoseEstimator ----------------------------------------------------------------------
 
@@ -176,6 +179,14 @@ class ScanMatchLocalizer:
             return
         searching = self._mode == "searching"
         result = self.matcher.match(pts, prior, self.global_window if searching else self.tracking_window)
+        if not searching and result.score < self.cfg.min_match_score:
+            # The pose may have left the tracking window (wheel slip, a bump): look wider, but
+            # take what is found there only if it is as convincing as an acquisition.
+            self._counts["widened"] += 1
+            wide = self.matcher.match(pts, prior, self.global_window)
+            if wide.score >= self.cfg.accept_score:
+                result = wide
+                searching = True
         self._counts["matched"] += 1
         self._last_match = result
         self._last_match_stamp = stamp
@@ -197,9 +208,6 @@ class ScanMatchLocalizer:
                 self._counts["corrected"] += 1
             else:
                 self._counts["rejected"] += 1
-        else:
-            # The pose may have left the tracking window (wheel slip, a bump): look wider next time.
-            self._mode = "searching"
         self._update_confidence(quality, stamp)
 
     def estimate(self) -> Optional[PoseEstimate]:
@@ -256,6 +264,9 @@ class ScanMatchLocalizer:
         except np.linalg.LinAlgError:
             return False
         if float(innov @ S_inv @ innov) > self.cfg.innovation_gate:
+            # Widen the prior by the disagreement: one outlier is ignored, but if the next match
+            # says the same (the robot was pushed, the filter was overconfident) it gets through.
+            self._cov = P + np.diag(innov * innov)
             return False
         K = P @ S_inv
         dx = K @ innov

@@ -206,6 +206,10 @@ class CorrelativeScanMatcher:
             if abs(nx - x0) > max_shift or abs(ny - y0) > max_shift or abs(nt - t0) > max_turn:
                 break
             x, y, t = nx, ny, nt
+            if abs(delta[0]) + abs(delta[1]) < 1e-4 and abs(delta[2]) < 1e-4:
+                # Converged (0.1 mm): one more evaluation would only confirm it.
+                best = (x, y, t)
+                break
         if best_h is not None:
             try:
                 cov = best_sigma2 * np.linalg.inv(best_h + np.eye(3) * 1e-9)

@@ -4,7 +4,9 @@ A generated 30 m x 20 m floor map (5 cm cells), a robot driving a loop through i
 wheel odometry (slip included), LMS111-like scans (541 beams, 270 deg, 1.5 cm range noise)
 ray cast beforehand. Timed: ``ScanMatchLocalizer.update_scan`` per scan while tracking (the
 path the runtime runs for every matched scan), and separately the global search a rough reset
-or a lost robot runs. Also reported: the pose error against the truth (RMS, max) and the
+or a lost robot runs. Wall time is the figure against the target; CPU time of the calling thread is reported beside
+it because the machine may be shared (wall p99 then includes time spent descheduled). Also
+reported: the pose error against the truth (RMS, max) and the
 likelihood-field build time. Target: tracking p99 <= 5 ms.
 """
 
@@ -69,15 +71,17 @@ def run(args: argparse.Namespace) -> dict:
 
     loc = ScanMatchLocalizer(grid, cfg, TRACK)
     loc.reset(run_truth[0][1], 0.0, rough=False)
-    update_ms, errors, head_errors = [], [], []
+    update_ms, update_cpu_ms, errors, head_errors = [], [], [], []
     for n, (t, pose, _, _) in enumerate(run_truth):
         loc.update_odometry(odometry[n])
         scan = scans.get(n)
         if scan is None:
             continue
+        c0 = time.thread_time()
         t0 = time.perf_counter()
         loc.update_scan(scan)
         update_ms.append((time.perf_counter() - t0) * 1e3)
+        update_cpu_ms.append((time.thread_time() - c0) * 1e3)
         e = loc.estimate().pose
         errors.append(math.hypot(e.x - pose.x, e.y - pose.y))
         head_errors.append(abs(math.remainder(e.theta - pose.theta, 2 * math.pi)))
@@ -100,7 +104,8 @@ def run(args: argparse.Namespace) -> dict:
         e = g.estimate().pose
         global_err.append(math.hypot(e.x - truth.x, e.y - truth.y))
 
-    ms = np.array(update_ms[5:] if len(update_ms) > 20 else update_ms)
+    skip = 5 if len(update_ms) > 20 else 0  # first calls warm caches
+    ms = np.array(update_ms[skip:])
     track = _percentiles(ms)
     err = np.array(errors)
     return {
@@ -108,6 +113,7 @@ def run(args: argparse.Namespace) -> dict:
         "map": f"{grid.width}x{grid.height} cells @ {grid.resolution} m",
         "scans": int(ms.size),
         "update_ms": track,
+        "update_cpu_ms": _percentiles(np.array(update_cpu_ms[skip:])),
         "target_p99_ms": TARGET_P99_MS,
         "within_target": bool(track["p99"] <= TARGET_P99_MS),
         "pose_error_rms_m": float(np.sqrt(np.mean(err**2))),
@@ -116,6 +122,7 @@ def run(args: argparse.Namespace) -> dict:
         "odometry_slip_events": int(corruptor.slip_events),
         "corrections": int(status.corrected),
         "rejected": int(status.rejected),
+        "widened": int(status.widened),
         "global_search_ms": _percentiles(np.array(global_ms)),
         "global_search_converged": int(sum(e < 0.05 for e in global_err)),
         "global_searches": len(global_err),
