@@ -381,3 +381,17 @@ def test_match_covariance_is_large_along_a_featureless_corridor():
     sx, sy = math.sqrt(res.covariance[0, 0]), math.sqrt(res.covariance[1, 1])
     assert abs(res.pose.y - truth.y) < 0.01 and abs(res.pose.theta) < 0.005
     assert sx > 50 * sy
+
+
+def test_bench_localize_reports_its_figures():
+    """Only that the bench runs and localizes (its timings are figures, not assertions)."""
+    import argparse
+
+    from tools.bench import localize
+
+    parser = argparse.ArgumentParser()
+    localize.add_arguments(parser)
+    out = localize.run(parser.parse_args(["--scans", "15", "--global-searches", "2"]))
+    assert out["beams"] == 541 and out["scans"] >= 10
+    assert {"p50", "p99", "max"} <= set(out["update_ms"]) and out["target_p99_ms"] == 5.0
+    assert out["pose_error_max_m"] < 0.05 and out["global_search_converged"] == 2

@@ -1,6 +1,7 @@
 """`agv bench localize`: scan-match localizer update time per 541-beam scan.
 
-A generated 30 m x 20 m floor map (5 cm cells), a robot driving a loop through it with noisy
+A generated 30 m x 20 m floor map (5 cm cells; or ``--map``, with a safe-A* route), a robot
+driving a loop through it with noisy
 wheel odometry (slip included), LMS111-like scans (541 beams, 270 deg, 1.5 cm range noise)
 ray cast beforehand. Timed: ``ScanMatchLocalizer.update_scan`` per scan while tracking (the
 path the runtime runs for every matched scan), and separately the global search a rough reset
@@ -35,6 +36,33 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--scans", type=int, default=400, help="scans to time while tracking (default 400)")
     parser.add_argument("--global-searches", type=int, default=20, help="global searches to time (default 20)")
     parser.add_argument("--seed", type=int, default=7, help="map and noise seed")
+    parser.add_argument(
+        "--map", metavar="YAML", help="a map_server map instead of the generated floor (route: safe A* --start -> --goal)"
+    )
+    parser.add_argument("--start", default="2,2", help="x,y (m) of the route's start on --map (default 2,2)")
+    parser.add_argument("--goal", default="55,35", help="x,y (m) of the route's goal on --map (default 55,35)")
+
+
+def _route(args: argparse.Namespace):
+    """(grid, start pose, waypoints): the generated floor and its loop, or a planned route on --map."""
+    if not args.map:
+        return generated_floor_map(seed=args.seed), Pose2D(1.5, 18.7, 0.0), ROUTE
+    from agv_runtime.cli import CliError
+    from agv_runtime.config.sections.planner_global import GlobalPlannerConfig
+    from agv_runtime.planning.global_planner import GlobalPlanner, PlanningError
+    from agv_runtime.planning.map_io import MapError, load_map
+
+    try:
+        grid = load_map(args.map)
+        start, goal = (tuple(float(v) for v in text.split(",")) for text in (args.start, args.goal))
+        plan = GlobalPlanner(grid, 0.35, GlobalPlannerConfig()).plan(start, goal)
+    except (MapError, PlanningError) as exc:
+        raise CliError(str(exc)) from None
+    except ValueError:
+        raise CliError(f"--start/--goal: expected x,y in metres, got {args.start!r} / {args.goal!r}") from None
+    pts = plan.key_points_xy
+    heading = math.atan2(pts[1, 1] - pts[0, 1], pts[1, 0] - pts[0, 0])
+    return grid, Pose2D(float(pts[0, 0]), float(pts[0, 1]), heading), [tuple(map(float, p)) for p in pts[1:]]
 
 
 def _percentiles(ms: np.ndarray) -> dict:
@@ -48,13 +76,13 @@ def _percentiles(ms: np.ndarray) -> dict:
 
 def run(args: argparse.Namespace) -> dict:
     n_scans = max(10, int(args.scans))
-    grid = generated_floor_map(seed=args.seed)
+    grid, start, waypoints = _route(args)
     caster = GridRayCaster(grid)
     cfg = LocalizationConfig(method="scan_match")
     period = cfg.update_period
     dt = 0.02
     every = max(1, int(round(period / dt)))
-    run_truth = waypoint_drive(Pose2D(1.5, 18.7, 0.0), ROUTE, 0.8, 0.8, dt, TRACK)
+    run_truth = waypoint_drive(start, waypoints, 0.8, 0.8, dt, TRACK)
     run_truth = run_truth[: n_scans * every + 1]
     rng = np.random.default_rng(args.seed)
     corruptor = OdometryCorruptor(
@@ -110,6 +138,7 @@ def run(args: argparse.Namespace) -> dict:
     err = np.array(errors)
     return {
         "beams": int(next(iter(scans.values())).count),
+        "map_name": grid.name,
         "map": f"{grid.width}x{grid.height} cells @ {grid.resolution} m",
         "scans": int(ms.size),
         "update_ms": track,
