@@ -61,3 +61,16 @@ def test_missing_file():
     with pytest.raises(ConfigError) as info:
         load_config("/nonexistent/agv.yaml")
     assert "/nonexistent/agv.yaml" in str(info.value)
+
+
+def test_cli_negative_coordinates_and_bench_dispatch(capsys):
+    from agv_runtime.cli import _glue_negative_values, main
+
+    assert _glue_negative_values(["--start", "-5,2", "--goal", "3,-1", "--json"]) == [
+        "--start=-5,2",
+        "--goal",
+        "3,-1",
+        "--json",
+    ]
+    assert main(["bench"]) == 2
+    assert "localize" in capsys.readouterr().out

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import re
 import sys
 from typing import Sequence
 
@@ -46,26 +47,48 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    # First pass finds the command; the second parses its own arguments.
-    known, _ = parser.parse_known_args(argv)
-    if not getattr(known, "command", None):
+    # The command is the first word; everything after it belongs to the command's own parser
+    # (so `agv bench NAME --help` reaches the benchmark's parser).
+    if not argv or argv[0].startswith("-"):
+        parser.parse_args(argv)  # handles --help / --version / bad options
         parser.print_help()
         return 2
-    module = importlib.import_module(COMMANDS[known.command][0])
-    sub_parser = argparse.ArgumentParser(prog=f"agv {known.command}", description=COMMANDS[known.command][1])
+    command = argv[0]
+    if command not in COMMANDS:
+        parser.parse_args(argv)  # prints "invalid choice" and exits 2
+        return 2
+    module = importlib.import_module(COMMANDS[command][0])
+    sub_parser = argparse.ArgumentParser(
+        prog=f"agv {command}",
+        description=COMMANDS[command][1],
+        add_help=getattr(module, "ADD_HELP", True),
+    )
     module.add_arguments(sub_parser)
-    idx = argv.index(known.command)
-    args = sub_parser.parse_args(argv[idx + 1 :])
+    args = sub_parser.parse_args(_glue_negative_values(argv[1:]))
     try:
         return int(module.run(args) or 0)
     except ConfigError as exc:
-        print(f"agv {known.command}: config error: {exc}", file=sys.stderr)
+        print(f"agv {command}: config error: {exc}", file=sys.stderr)
         return 2
     except CliError as exc:
-        print(f"agv {known.command}: {exc}", file=sys.stderr)
+        print(f"agv {command}: {exc}", file=sys.stderr)
         return exc.code
     except KeyboardInterrupt:
         return 130
+
+
+_NEGATIVE_VALUE = re.compile(r"^-\d[\d.eE+-]*(,-?[\d.eE+-]+)*$")
+
+
+def _glue_negative_values(argv: list[str]) -> list[str]:
+    """Turn ``--start -5,2`` into ``--start=-5,2``: argparse would take "-5,2" for an option."""
+    out: list[str] = []
+    for token in argv:
+        if out and out[-1].startswith("--") and "=" not in out[-1] and _NEGATIVE_VALUE.match(token):
+            out[-1] = f"{out[-1]}={token}"
+        else:
+            out.append(token)
+    return out
 
 
 def add_config_arguments(parser: argparse.ArgumentParser) -> None:

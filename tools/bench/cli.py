@@ -16,18 +16,32 @@ BENCHES: dict[str, tuple[str, str]] = {
 }
 
 
+# The benchmark's own parser handles -h, so `agv bench NAME --help` shows that benchmark's options.
+ADD_HELP = False
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    sub = parser.add_subparsers(dest="bench", metavar="NAME", required=True)
-    for name, (module, help_text) in BENCHES.items():
-        p = sub.add_parser(name, help=help_text, description=help_text)
-        p.add_argument("--json", action="store_true", help="print one JSON object")
-        importlib.import_module(module).add_arguments(p)
+    # Only the chosen benchmark's module is imported (in run), so one benchmark's missing
+    # module or heavy import never breaks another.
+    names = ", ".join(BENCHES)
+    parser.add_argument("bench", metavar="NAME", nargs="?", choices=sorted(BENCHES), help=f"one of: {names}")
+    parser.add_argument("bench_args", nargs=argparse.REMAINDER, help="the benchmark's own options")
 
 
 def run(args: argparse.Namespace) -> int:
-    module = importlib.import_module(BENCHES[args.bench][0])
-    result = module.run(args)
-    if args.json:
+    if args.bench is None:
+        print("usage: agv bench NAME [--json] [options]\n\nbenchmarks:")
+        for name, (_, help_text) in BENCHES.items():
+            print(f"  {name:10s} {help_text}")
+        return 2
+    module_name, help_text = BENCHES[args.bench]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"agv bench {args.bench}", description=help_text)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    module.add_arguments(parser)
+    bench_args = parser.parse_args(args.bench_args)
+    result = module.run(bench_args)
+    if bench_args.json:
         print(json.dumps(result, indent=None, sort_keys=False))
     else:
         print(format_table(result))
