@@ -1,0 +1,8 @@
+description: "Paper Sec. 6.1: a new obstacle behind (after) the corner key point of an L-shaped corridor"
+map: maps/lcorridor.yaml
+start: [3.5, 3.5, 0.0]
+goal: [18.5, 14.5]
+time_limit: 120
+unknown_obstacles:
+  - {type: circle, center: [18.5, 7.0], radius: 0.4}
+lidar: {frequency: 50, resolution: 0.5, noise_std: 0.01}
