@@ -1,0 +1,141 @@
+"""Scenario files: the shipped suite parses; every kind of mistake names file and key."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from simhelp import read_map
+from tools.sim.scenario import ScenarioError, SimSummary, load_scenario, scenario_config
+
+REPO = Path(__file__).resolve().parents[1]
+SUITE = sorted((REPO / "config" / "scenarios").glob("*.yaml"))
+
+
+def write(tmp_path: Path, doc: dict, name: str = "s.yaml") -> Path:
+    (tmp_path / "maps").mkdir(exist_ok=True)
+    (tmp_path / "maps" / "m.yaml").write_text("image: m.pgm\n")
+    p = tmp_path / name
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p
+
+
+BASE = {"map": "maps/m.yaml", "start": [1.0, 2.0, 0.5], "goal": [5.0, 6.0], "time_limit": 60}
+
+
+def test_the_suite_covers_the_paper_and_the_harder_cases():
+    names = {p.stem for p in SUITE}
+    for must in ("paper_unknown_static", "paper_two_dynamic", "paper_kp_front", "paper_kp_behind",
+                 "paper_kp_on", "paper_door_obstacle", "paper_round_trip", "narrow_aisles",
+                 "several_dynamic", "blocked_aisle_replan", "rwin_1p8", "rwin_7", "rwin_adaptive"):
+        assert must in names
+
+
+@pytest.mark.parametrize("path", SUITE, ids=lambda p: p.stem)
+def test_suite_file_parses_and_start_and_goals_are_free(path):
+    from tools.sim.collision import ClearanceField
+
+    scn = load_scenario(path)
+    assert scn.map_path.is_file() and scn.description
+    grid = read_map(scn.map_path)
+    field = ClearanceField(scn.world(grid), 0.25)
+    import numpy as np
+
+    pts = np.array([(scn.start.x, scn.start.y), *scn.goals])
+    assert (field.clearance(pts, 0.0) > 0.3).all()
+
+
+def test_full_example_is_read_exactly(tmp_path):
+    doc = dict(BASE, goal=None)
+    del doc["goal"]
+    doc.update({
+        "goals": [[5, 6], [1, 2]],
+        "unknown_obstacles": [{"type": "box", "center": [3, 3], "size": [1, 0.5], "yaw": 0.3},
+                              {"type": "circle", "center": [4, 1], "radius": 0.2}],
+        "dynamic_obstacles": [{"type": "circle", "radius": 0.3, "waypoints": [[0, 0], [2, 0]],
+                               "speed": 0.5, "loop": True, "start_time": 1.5}],
+        "lidar": {"frequency": 25, "resolution": 0.25, "noise_std": 0.02},
+        "set": {"robot.radius": 0.3, "planner.local.goal_tolerance": 0.25},
+    })
+    scn = load_scenario(write(tmp_path, doc))
+    assert scn.map_path == (tmp_path / "maps" / "m.yaml").resolve()
+    assert (scn.start.x, scn.start.y, scn.start.theta) == (1.0, 2.0, 0.5)
+    assert scn.goals == ((5.0, 6.0), (1.0, 2.0))
+    assert scn.boxes[0].size == (1.0, 0.5) and scn.boxes[0].yaw == 0.3
+    assert scn.circles[0].radius == 0.2
+    d = scn.dynamic[0]
+    assert d.loop and d.start_time == 1.5 and d.speed == 0.5 and d.waypoints == ((0, 0), (2, 0))
+    model = scn.lidar.model()
+    assert model.beams == 1081 and model.frequency == 25 and model.noise_std == 0.02
+    assert scn.set_arguments() == ["robot.radius=0.3", "planner.local.goal_tolerance=0.25"]
+    cfg = scenario_config(scn)
+    assert cfg.robot.radius == 0.3 and cfg.planner.local.goal_tolerance == 0.25
+
+
+@pytest.mark.parametrize("change, key, words", [
+    ({"map": "maps/missing.yaml"}, "map", "not found"),
+    ({"start": [1, 2]}, "start", "3 numbers"),
+    ({"start": [1, "a", 0]}, "start[1]", "finite number"),
+    ({"goals": [[1, 2]]}, "goal", "exactly one"),
+    ({"time_limit": 0}, "time_limit", "> 0"),
+    ({"bogus": 1}, "bogus", "unknown key"),
+    ({"unknown_obstacles": [{"type": "cone", "center": [1, 1]}]}, "unknown_obstacles[0].type", "one of"),
+    ({"unknown_obstacles": [{"type": "box", "center": [1, 1]}]}, "unknown_obstacles[0].size", "missing"),
+    ({"unknown_obstacles": [{"type": "circle", "center": [1, 1], "radius": -1}]},
+     "unknown_obstacles[0].radius", "> 0"),
+    ({"unknown_obstacles": [{"type": "box", "center": [1, 1], "size": [1, 1], "yew": 1}]},
+     "unknown_obstacles[0].yew", "unknown key"),
+    ({"dynamic_obstacles": [{"radius": 0.3, "waypoints": [[0, 0], [1]], "speed": 1}]},
+     "dynamic_obstacles[0].waypoints[1]", "2 numbers"),
+    ({"dynamic_obstacles": [{"radius": 0.3, "waypoints": [[0, 0]], "speed": 1, "loop": "yes"}]},
+     "dynamic_obstacles[0].loop", "true or false"),
+    ({"dynamic_obstacles": [{"radius": 0.3, "waypoints": [[0, 0]], "speed": -1}]},
+     "dynamic_obstacles[0].speed", ">= 0"),
+    ({"lidar": {"resolution": 1.0}}, "lidar.resolution", "0.25"),
+    ({"lidar": {"frequency": 10}}, "lidar.frequency", "one of"),
+    ({"set": ["robot.radius=1"]}, "set", "mapping"),
+])
+def test_errors_name_file_and_key(tmp_path, change, key, words):
+    doc = dict(BASE)
+    doc.update(change)
+    p = write(tmp_path, doc)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    msg = str(exc.value)
+    assert msg.startswith(f"{p}: {key}: "), msg
+    assert words in msg
+    assert "\n" not in msg
+
+
+def test_missing_required_key_and_bad_yaml(tmp_path):
+    doc = dict(BASE)
+    del doc["time_limit"]
+    with pytest.raises(ScenarioError, match=r"time_limit: required key is missing"):
+        load_scenario(write(tmp_path, doc))
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("map: [1, 2\n")
+    with pytest.raises(ScenarioError, match=r"bad.yaml: invalid YAML at line \d+, column \d+"):
+        load_scenario(bad)
+    with pytest.raises(ScenarioError, match="cannot read"):
+        load_scenario(tmp_path / "nope.yaml")
+
+
+def test_bad_config_override_is_reported_on_the_set_key(tmp_path):
+    doc = dict(BASE, set={"robot.radius": -1.0})
+    p = write(tmp_path, doc)
+    with pytest.raises(ScenarioError) as exc:
+        scenario_config(load_scenario(p))
+    assert str(exc.value).startswith(f"{p}: set.robot.radius: ")
+
+
+def test_summary_json_has_the_issue_fields_in_order():
+    s = SimSummary(True, False, 12.5, 20.1, math.inf, 250, 0.1, 0.3, 1, 0)
+    d = s.to_json()
+    assert list(d) == ["reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
+                       "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
+    assert d["min_clearance_m"] is None
+    json.dumps(d, allow_nan=False)
