@@ -12,6 +12,7 @@ import json
 
 BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
+    "sim": ("tools.bench.sim", "simulator: LMS111 ray casting, clearance, fast-runner ticks"),
 }
 
 
