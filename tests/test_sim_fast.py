@@ -11,7 +11,7 @@ import pytest
 
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.types import STOP, Pose2D, VelocityCommand
-from simhelp import read_map
+from agv_runtime.planning.map_io import load_map as read_map
 from tools.sim import make_scenario_maps as maps
 from tools.sim.baselines import AStarPursuit, PurePursuit, PursuitParams, pure_pursuit_command
 from tools.sim.fast import FastSettings, run_fast, run_scenario_fast, settings_for

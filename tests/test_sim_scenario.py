@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from pathlib import Path
@@ -9,7 +10,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from simhelp import read_map
+from agv_runtime.planning.map_io import load_map as read_map
 from tools.sim.scenario import ScenarioError, SimSummary, load_scenario, scenario_config
 
 REPO = Path(__file__).resolve().parents[1]
@@ -139,3 +140,63 @@ def test_summary_json_has_the_issue_fields_in_order():
                        "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
     assert d["min_clearance_m"] is None
     json.dumps(d, allow_nan=False)
+
+
+@pytest.mark.parametrize("path", SUITE, ids=lambda p: p.stem)
+def test_suite_is_plannable_with_the_safe_astar(path):
+    from agv_runtime.config import load_config
+    from agv_runtime.planning.global_planner import GlobalPlanner
+
+    scn = load_scenario(path)
+    cfg = load_config(REPO / "config" / "sim.yaml")
+    planner = GlobalPlanner(read_map(scn.map_path), cfg.robot.radius, cfg.planner.global_)
+    start = (scn.start.x, scn.start.y)
+    for goal in scn.goals:
+        plan = planner.plan(start, goal)
+        assert plan.length_m > 5.0
+        start = goal
+
+
+def test_key_point_scenarios_put_their_obstacle_where_they_say():
+    import numpy as np
+
+    from agv_runtime.config import load_config
+    from agv_runtime.planning.global_planner import GlobalPlanner
+    from tools.sim.collision import ClearanceField
+
+    cfg = load_config(REPO / "config" / "sim.yaml")
+    where = {}
+    for kind in ("front", "on", "behind"):
+        scn = load_scenario(REPO / "config" / "scenarios" / f"paper_kp_{kind}.yaml")
+        grid = read_map(scn.map_path)
+        plan = GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_).plan((scn.start.x, scn.start.y), scn.goals[0])
+        assert len(plan.key_points_xy) == 3  # S, the corner, G
+        kp = plan.key_points_xy[1]
+        c = np.array(scn.circles[0].center)
+        # The obstacle blocks the planned path (the robot disk following it would touch it) ...
+        clear = ClearanceField(scn.world(grid), cfg.robot.radius).clearance(plan.path_xy, 0.0)
+        assert clear.min() < 0.0
+        # ... before, at, or after the key point along the path.
+        hit = int(np.argmin(np.hypot(*(plan.path_xy - c).T)))
+        kp_index = int(plan.key_point_indices[1])
+        where[kind] = hit - kp_index
+        if kind == "on":
+            assert np.hypot(*(kp - c)) < 0.1
+    assert where["front"] < -20 and abs(where["on"]) <= 3 and where["behind"] > 20
+
+
+def test_astar_pursuit_plugs_into_the_global_planner():
+    from agv_runtime.config import load_config
+    from agv_runtime.planning.global_planner import GlobalPlanner
+    from tools.sim.baselines import AStarPursuit
+    from tools.sim.fast import run_scenario_fast, settings_for
+
+    scn = load_scenario(REPO / "config" / "scenarios" / "paper_round_trip.yaml")
+    cfg = scenario_config(scn, REPO / "config" / "sim.yaml")
+    grid = read_map(scn.map_path)
+    planner = GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_)
+    free = dataclasses.replace(scn, boxes=(), circles=())  # the same trip without unknown obstacles
+    res = run_scenario_fast(free, grid, AStarPursuit(planner.plan), settings_for(free, cfg))
+    assert res.summary.reached and not res.summary.collision and len(res.goal_times) == 2
+    blind = run_scenario_fast(scn, grid, AStarPursuit(planner.plan), settings_for(scn, cfg))
+    assert blind.summary.collision  # the raw A* path runs through the unknown box

@@ -1,4 +1,4 @@
-description: "Paper Sec. 6.1: a new obstacle behind (after) the corner key point of an L-shaped corridor"
+description: "Paper Sec. 6.1: a new obstacle behind (after) the corner key point of an L-shaped corridor (the safe A* key point is at (18.5, 4.6))"
 map: maps/lcorridor.yaml
 start: [3.5, 3.5, 0.0]
 goal: [18.5, 14.5]

@@ -1,8 +1,8 @@
-description: "Paper Sec. 6.1: a new obstacle in front of (before) the corner key point of an L-shaped corridor"
+description: "Paper Sec. 6.1: a new obstacle in front of (before) the corner key point of an L-shaped corridor (the safe A* key point is at (18.5, 4.6))"
 map: maps/lcorridor.yaml
 start: [3.5, 3.5, 0.0]
 goal: [18.5, 14.5]
 time_limit: 120
 unknown_obstacles:
-  - {type: circle, center: [15.0, 3.5], radius: 0.4}
+  - {type: circle, center: [16.5, 4.1], radius: 0.4}
 lidar: {frequency: 50, resolution: 0.5, noise_std: 0.01}

@@ -90,7 +90,8 @@ class AStarPursuit:
     """Pure pursuit on a path that ``plan(start_xy, goal_xy)`` returns on every new goal.
 
     ``plan`` may return an (N, 2) array or anything with ``.path_xy`` (a GlobalPlan), so
-    ``GlobalPlanner(grid, radius, cfg).plan`` plugs in directly.
+    ``GlobalPlanner(grid, radius, cfg).plan`` plugs in directly. The exact goal is appended
+    when the path ends elsewhere (at the goal cell's centre).
     """
 
     def __init__(self, plan: Callable[[tuple[float, float], tuple[float, float]], object],
@@ -103,8 +104,12 @@ class AStarPursuit:
 
     def set_goal(self, pose: Pose2D, goal_xy: tuple[float, float]) -> None:
         result = self.plan((pose.x, pose.y), tuple(goal_xy))
-        path = getattr(result, "path_xy", result)
-        self.follower = PurePursuit(np.asarray(path, dtype=np.float64), self.params)
+        path = np.asarray(getattr(result, "path_xy", result), dtype=np.float64).reshape(-1, 2)
+        goal = np.asarray(goal_xy, dtype=np.float64)
+        if path.shape[0] == 0 or not np.array_equal(path[-1], goal):
+            # A grid path ends at the goal cell's centre; stop tolerance is about the goal itself.
+            path = np.vstack([path, goal])
+        self.follower = PurePursuit(path, self.params)
 
     def __call__(self, scan: Scan, pose: Pose2D, t: float) -> VelocityCommand:
         if self.follower is None:
