@@ -184,3 +184,16 @@ def test_dynamic_obstacle_is_seen_where_it_is_at_time_t():
     assert not at0.scan.valid[mid]
     k = int(np.argmin(np.where(at0.scan.valid, at0.scan.ranges, np.inf)))
     assert at0.scan.angles[k] == pytest.approx(math.atan2(-5.0, 4.0), abs=math.radians(0.5))
+
+
+def test_lidar_feed_gives_the_mock_sick_order_ranges_at_the_pose_of_time_t():
+    from tools.sim.feed import LidarFeed
+
+    w = World(room())
+    model = LidarModel(noise_std=0.01)
+    feed = LidarFeed(w, model, lambda t: Pose2D(1.0 + t, 2.5, 0.0), seed=3)
+    r = feed(2.0)
+    ref = simulate_scan(w, Pose2D(3.0, 2.5, 0.0), 2.0, model, np.random.default_rng(3))
+    np.testing.assert_array_equal(r, ref.sick_ranges)
+    assert r.shape == (541,) and feed.last.scan.stamp == 2.0
+    assert r[270] == pytest.approx(9.95 - 3.0, abs=0.05)
