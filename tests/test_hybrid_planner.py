@@ -227,3 +227,32 @@ def test_obstacle_memory_expires_and_replan_can_be_disabled():
             got["on"] += 1
             assert d.replan_reason == "stall" and t >= 1.0
     assert got == {"off": 0, "on": 1}
+
+
+def test_set_goal_runs_safe_astar_and_the_loop_reaches_the_goal():
+    known, world = box_world()
+    cfg = make_cfg()
+    hp = HybridPlanner(known.grid(), cfg)
+    plan = hp.set_goal(Pose2D(1.0, 2.5, 0.0), (11.0, 2.5))
+    assert plan.key_point_indices[0] == 0 and plan.key_point_indices[-1] == plan.path_xy.shape[0] - 1
+    run = run_loop(hp, world, Pose2D(1.0, 2.5, 0.0), 700)
+    assert run.diagnostics[-1].status == "goal_reached"
+    assert run.min_clearance > cfg.robot.radius
+
+
+def test_replan_request_runs_on_the_global_planner_around_remembered_obstacles():
+    known, world = two_lane_world()
+    cfg = make_cfg()
+    hp = HybridPlanner(known.grid(), cfg)
+    hp.set_goal(Pose2D(1.0, 1.25, 0.0), (11.0, 1.25))
+    got = []
+    run_loop(hp, world, Pose2D(1.0, 1.25, 0.0), 600,
+             on_step=lambda k, r: got.append(r.diagnostics.replan_request) or got[-1] is not None)
+    req = got[-1]
+    assert req is not None
+    new = hp.replan(req)  # what the shell runs in a worker thread
+    p = new.path_xy
+    assert np.allclose(p[0], req.start_xy, atol=known.res)
+    # The new path avoids the closed lane: it never crosses x = 6 below the dividing wall.
+    crossing = (np.abs(p[:, 0] - 6.0) < 0.3) & (p[:, 1] < 2.45)
+    assert not crossing.any() and p[:, 1].max() > 2.55
