@@ -14,6 +14,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
     "localize": ("tools.bench.localize", "scan-match localizer update time per 541-beam scan"),
     "sim": ("tools.bench.sim", "simulator: LMS111 ray casting, clearance, fast-runner ticks"),
+    "local": ("tools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
 }
 
 
