@@ -264,3 +264,26 @@ def test_subgoal_polar_eq9_11():
     assert d == pytest.approx(math.sqrt(2)) and a == pytest.approx(-math.pi / 4)
     _, a = subgoal_polar(0.0, 0.0, 3.0, -1.0, -0.1)
     assert -math.pi < a <= math.pi and a == pytest.approx(math.atan2(-0.1, -1.0) - 3.0 + 2 * math.pi)
+
+
+def test_disk_exact_clearance_checks_beyond_the_paper():
+    from agv_runtime.planning.clearance import clearance_speed, corridor_free_distance, near_field_blocked
+
+    # A return 0.3 m away at beam 100 (1 deg beams): a 0.25 m disk cannot drive within
+    # asin(0.25 / 0.3) = 56.44 deg of it -> beams 44..156; the paper's atan gives only 39.8 deg.
+    ranges = np.full(201, 30.0)
+    ranges[100] = 0.3
+    blocked = near_field_blocked(ranges, ranges < 20.0, DEG, 0.25, 1.0)
+    assert np.flatnonzero(blocked).tolist() == list(range(44, 157))
+    # Beyond near_range nothing is blocked; nearer than the radius blocks +-90 deg.
+    assert not near_field_blocked(ranges, ranges < 20.0, DEG, 0.25, 0.29).any()
+    ranges[100] = 0.2
+    assert np.flatnonzero(near_field_blocked(ranges, ranges < 20.0, DEG, 0.25, 1.0)).tolist() == list(range(10, 191))
+    # Straight-ahead free distance of a 0.25 m disk: point (1.0, 0.1) -> 1 - sqrt(0.0625 - 0.01).
+    f = corridor_free_distance(np.array([1.0, 0.5, -1.0]), np.array([0.1, 0.3, 0.0]), 0.25)
+    assert f == pytest.approx(1.0 - math.sqrt(0.0525))
+    assert corridor_free_distance(np.array([0.5]), np.array([0.3]), 0.25) == math.inf
+    assert corridor_free_distance(np.array([0.1]), np.array([0.0]), 0.25) == 0.0
+    assert clearance_speed(0.2, 1.0, 1.0) == pytest.approx(0.2)  # k_v f
+    assert clearance_speed(0.02, 10.0, 1.0) == pytest.approx(math.sqrt(0.04))  # sqrt(2 a f)
+    assert clearance_speed(math.inf, 1.0, 1.0) == math.inf
