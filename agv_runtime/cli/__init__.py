@@ -18,6 +18,8 @@ from agv_runtime import __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("agv_runtime.cli.plan", "plan a safe global path with key points on a map"),
     "bench": ("tools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
+    "lidar-dump": ("drivers.lms111.cli", "connect to a SICK LMS111 (real or mock) and print its scans"),
+    "mock-lidar": ("tools.mock_lidar.cli", "run a mock SICK LMS111 TCP server (CoLa A/B) on 127.0.0.1"),
 }
 
 
