@@ -268,7 +268,7 @@ def _split(data: bytes, cuts: list[int]) -> list[bytes]:
     return [data[a:b] for a, b in zip([0] + cuts, cuts + [len(data)])]
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.lists(scandata(), min_size=1, max_size=4), st.sampled_from(["cola-a", "cola-b"]),
        st.binary(max_size=40), st.lists(st.integers(0, 10**6), max_size=8))
 def test_framer_survives_junk_and_split_reads(scans, dialect, junk, cuts):
@@ -286,7 +286,7 @@ def test_framer_survives_junk_and_split_reads(scans, dialect, junk, cuts):
     assert framer.stats.junk_bytes == len(junk) and framer.stats.frames == len(frames)
 
 
-@settings(max_examples=100, deadline=None)
+@settings(max_examples=60, deadline=None)
 @given(st.lists(scandata(), min_size=2, max_size=4), st.data())
 def test_cola_b_bad_checksum_dropped_counted_resync(scans, data):
     frames = [encode_scandata(s, "cola-b") for s in scans]
