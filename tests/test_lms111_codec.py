@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from drivers.lms111.commands import DataConfig, OutputRange, login_params
 from drivers.lms111.errors import DecodeError
-from drivers.lms111.framing import ColaAFramer, ColaBFramer, unwrap_frame, wrap_frame, xor_checksum
+from drivers.lms111.framing import ColaAFramer, ColaBFramer, wrap_frame, xor_checksum
 from drivers.lms111.scandata import (
     Channel,
     DeviceTime,
