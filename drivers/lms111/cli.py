@@ -96,7 +96,7 @@ async def _dump(cfg, count: int, as_json: bool) -> int:
     if task.done():
         exc = task.exception()
         if isinstance(exc, (Lms111Error, OSError)):
-            raise CliError(f"{cfg.host}:{cfg.port}: {exc}")
+            raise CliError(str(exc))
         if exc is not None:
             raise exc
         return 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -146,7 +147,8 @@ class Lms111Client:
         except asyncio.TimeoutError:
             raise LidarError(f"cannot reach {cfg.host}:{cfg.port}: no answer within {cfg.connect_timeout:g} s") from None
         except OSError as exc:
-            raise LidarError(f"cannot reach {cfg.host}:{cfg.port}: {exc.strerror or exc}") from None
+            reason = os.strerror(exc.errno) if exc.errno else str(exc)
+            raise LidarError(f"cannot reach {cfg.host}:{cfg.port}: {reason}") from None
         self._writer = writer
         self._closed = None
         framer = make_framer(cfg.dialect, cfg.max_telegram_bytes, self.stats.framing)
