@@ -9,7 +9,9 @@ name among interleaved scans and unsolicited telegrams; ``sFA`` becomes :class:`
 Supervision: no scan for ``stale_periods`` scan periods emits a ``stale`` event (the runtime stops
 the wheels on it); no scan for ``stream_timeout`` drops the connection, and :meth:`run` reconnects
 with exponential backoff, forever, re-running the start-up. Cancelling :meth:`run` (or
-:meth:`run_once`) sends ``sEN LMDscandata 0`` and ``LMCstopmeas`` before closing.
+:meth:`run_once`) sends ``sEN LMDscandata 0``, logs in again (``Run`` logged out, and
+``LMCstopmeas`` is a level-3 method like ``LMCstartmeas`` [inference]) and sends ``LMCstopmeas``
+before closing.
 """
 
 from __future__ import annotations
@@ -46,7 +48,8 @@ _READ_SIZE = 65536
 @dataclass(frozen=True)
 class LidarEvent:
     """A state change of the client. ``kind`` is one of: connecting, started, stale, resumed,
-    disconnected, reconnecting, stopped. ``stamp`` is on the client's clock (s)."""
+    disconnected (``error`` holds the cause), reconnecting, stopped, callback_error (``on_scan``
+    raised; the stream goes on). ``stamp`` is on the client's clock (s)."""
 
     kind: str
     message: str
