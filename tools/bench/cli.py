@@ -14,6 +14,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
     "localize": ("tools.bench.localize", "scan-match localizer update time per 541-beam scan"),
     "sim": ("tools.bench.sim", "simulator: LMS111 ray casting, clearance, fast-runner ticks"),
+    "lidar": ("tools.bench.lidar", "LMS111 LMDscandata decode time per telegram (CoLa A and B, 1081 points)"),
 }
 
 
