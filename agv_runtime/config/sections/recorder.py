@@ -1,13 +1,37 @@
-"""`recorder.*`: MCAP logging."""
+"""`recorder.*`: MCAP logging (bytes, seconds)."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
-from agv_runtime.config.loader import spec
+from agv_runtime.config.loader import ConfigError, spec
 
 
 @dataclass(frozen=True)
 class RecorderConfig:
     enabled: bool = spec(True)
-    dir: str = spec("logs", doc="directory for MCAP files (relative paths: to the working directory)")
+    dir: str = spec("logs", doc="directory for MCAP files (relative: to the config file's folder)")
+    prefix: str = spec("agv", doc="file names are <prefix>_<UTC date-time>_<seq>.mcap")
+    compression: Literal["zstd", "lz4", "none"] = spec("zstd", doc="chunk compression")
+    chunk_size: int = spec(
+        256 * 1024, ge=1024, le=64 * 1024 * 1024,
+        doc="a chunk is closed once it holds this many uncompressed bytes",
+    )
+    chunk_max_age: float = spec(
+        0.5, gt=0.0, le=1.0,
+        doc="a chunk is also closed once its first message is this old (s): bounds what a crash loses",
+    )
+    max_file_bytes: int = spec(512 * 1024 * 1024, ge=64 * 1024, doc="rotate to a new file past this size")
+    max_file_seconds: float = spec(600.0, gt=0.0, doc="rotate to a new file after this long (s)")
+    min_free_bytes: int = spec(
+        100 * 1024 * 1024, ge=0, doc="stop recording (with an alarm) when the disk has less free space"
+    )
+    queue_size: int = spec(4096, ge=16, doc="messages buffered for the writer thread; beyond it they are dropped")
+    fsync: bool = spec(True, doc="fsync after each chunk (survives power loss, not just a crash)")
+
+    def validate(self) -> None:
+        if not self.dir:
+            raise ConfigError("dir", "expected a non-empty directory")
+        if not self.prefix or "/" in self.prefix:
+            raise ConfigError("prefix", "expected a non-empty file name prefix without '/'")

@@ -1,4 +1,4 @@
-"""`safety.*`: the safety supervisor's limits."""
+"""`safety.*`: the safety supervisor's limits (metres, seconds)."""
 
 from __future__ import annotations
 
@@ -10,3 +10,14 @@ from agv_runtime.config.loader import spec
 @dataclass(frozen=True)
 class SafetyConfig:
     stop_distance: float = spec(0.15, ge=0.0, doc="an obstacle closer than this to the robot's disk stops it (m)")
+    clear_hysteresis: float = spec(
+        0.05, ge=0.0, doc="after an obstacle stop, the gap must exceed stop_distance + this before resuming (m)"
+    )
+    stale_scan_periods: float = spec(
+        2.0, gt=0.0, doc="the newest scan is stale when older than this many scan periods"
+    )
+    odometry_timeout: float = spec(0.2, gt=0.0, doc="wheel odometry older than this is stale (s)")
+    overrun_streak_limit: int = spec(3, ge=1, doc="this many consecutive loop overruns stop the robot")
+    resume_delay: float = spec(
+        0.5, ge=0.0, doc="every check must pass continuously for this long before driving resumes (s)"
+    )

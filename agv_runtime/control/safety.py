@@ -1,0 +1,202 @@
+"""The safety supervisor: a pure function from sensor freshness and device health to "may drive".
+
+Each control tick the shell gathers :class:`SafetyInputs` (times in seconds on the loop's
+monotonic clock, distances in metres) and calls :func:`evaluate` with the previous
+:class:`SafetyState`. The result is a :class:`SafetyDecision` (allowed or stopped, with every
+reason) and the next state. No clock and no I/O here: the same inputs always give the same
+decision, so replay reproduces every stop.
+
+Rules (issue 6):
+
+* stale scan: no scan yet, or the newest is older than ``stale_scan_periods`` scan periods;
+* stale odometry: no wheel feedback yet, or older than ``odometry_timeout``;
+* a drive fault, a lost LiDAR link, ``overrun_streak_limit`` consecutive loop overruns;
+* an obstacle closer than ``stop_distance`` to the robot's disk (see
+  :func:`nearest_obstacle_distance`), released only beyond ``stop_distance + clear_hysteresis``
+  so a reading that flickers at the limit does not make the robot jerk;
+* an e-stop command: latched until an explicit release command, whatever else happens.
+
+A stop takes effect in the tick that sees the cause, so the wheels get zero within one period.
+Driving resumes only after every check has passed continuously for ``resume_delay``.
+"""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from agv_runtime.config.sections.safety import SafetyConfig
+from agv_runtime.types import STOP, Scan, VelocityCommand
+
+
+class StopReason(str, enum.Enum):
+    """Why the supervisor holds the wheels; the value is the name used in logs and telemetry."""
+
+    NO_SCAN = "no_scan"
+    STALE_SCAN = "stale_scan"
+    NO_ODOMETRY = "no_odometry"
+    STALE_ODOMETRY = "stale_odometry"
+    DRIVE_FAULT = "drive_fault"
+    LIDAR_LINK_LOST = "lidar_link_lost"
+    OVERRUN_STREAK = "overrun_streak"
+    OBSTACLE = "obstacle"
+    ESTOP = "estop"
+
+
+class Health(str, enum.Enum):
+    """Overall state: OK drives; RECOVERING waits out ``resume_delay``; STOPPED has a live cause;
+    ESTOP is latched until a release command (it wins over STOPPED)."""
+
+    OK = "ok"
+    RECOVERING = "recovering"
+    STOPPED = "stopped"
+    ESTOP = "estop"
+
+
+@dataclass(frozen=True)
+class SafetyInputs:
+    """One tick's view of the world. Stamps are seconds on the loop's monotonic clock.
+
+    ``scan_stamp`` / ``odometry_stamp`` are None before the first one arrived.
+    ``nearest_obstacle`` is the gap (m) between the robot's disk and the closest valid return
+    (``math.inf`` when none); compute it with :func:`nearest_obstacle_distance`.
+    ``estop`` / ``release`` are True in the tick where such a command arrived.
+    """
+
+    now: float
+    scan_stamp: Optional[float]
+    scan_period: float
+    odometry_stamp: Optional[float]
+    drive_fault: bool
+    lidar_connected: bool
+    overrun_streak: int
+    nearest_obstacle: float
+    estop: bool = False
+    release: bool = False
+
+
+@dataclass(frozen=True)
+class SafetyState:
+    """What the supervisor remembers between ticks (start with ``SafetyState()``)."""
+
+    estop_latched: bool = False
+    obstacle_latched: bool = False
+    # Since when every check has passed (None while something is failing).
+    healthy_since: Optional[float] = None
+    # Whether the previous decision allowed driving: once allowed, a tick needs no new wait.
+    driving: bool = False
+
+
+@dataclass(frozen=True)
+class SafetyDecision:
+    """The verdict for one tick. ``reasons`` is empty exactly when nothing is failing."""
+
+    allowed: bool
+    health: Health
+    reasons: frozenset[StopReason] = field(default_factory=frozenset)
+    estop_latched: bool = False
+    # Seconds until driving may resume while RECOVERING (0 otherwise).
+    resume_in: float = 0.0
+
+    def limit(self, command: VelocityCommand) -> VelocityCommand:
+        """The command to send to the wheels: ``command`` if allowed, else zero velocity."""
+        return command if self.allowed else STOP
+
+    def reason_names(self) -> list[str]:
+        """Sorted reason names, for JSON."""
+        return sorted(r.value for r in self.reasons)
+
+
+def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: bool) -> set[StopReason]:
+    """Every failing check except the e-stop latch (which is state, not a measurement)."""
+    reasons: set[StopReason] = set()
+    now = inputs.now
+    if inputs.scan_stamp is None:
+        reasons.add(StopReason.NO_SCAN)
+    elif not (now - inputs.scan_stamp <= cfg.stale_scan_periods * inputs.scan_period):
+        # Written as "not <=" so a NaN stamp counts as stale rather than fresh.
+        reasons.add(StopReason.STALE_SCAN)
+    if inputs.odometry_stamp is None:
+        reasons.add(StopReason.NO_ODOMETRY)
+    elif not (now - inputs.odometry_stamp <= cfg.odometry_timeout):
+        reasons.add(StopReason.STALE_ODOMETRY)
+    if inputs.drive_fault:
+        reasons.add(StopReason.DRIVE_FAULT)
+    if not inputs.lidar_connected:
+        reasons.add(StopReason.LIDAR_LINK_LOST)
+    if inputs.overrun_streak >= cfg.overrun_streak_limit:
+        reasons.add(StopReason.OVERRUN_STREAK)
+    gap = inputs.nearest_obstacle
+    limit = cfg.stop_distance + (cfg.clear_hysteresis if obstacle_latched else 0.0)
+    if not (gap >= limit):  # NaN gap: unknown clearance, so stop
+        reasons.add(StopReason.OBSTACLE)
+    return reasons
+
+
+def evaluate(state: SafetyState, inputs: SafetyInputs, cfg: SafetyConfig) -> tuple[SafetyDecision, SafetyState]:
+    """One supervisor step: ``(decision, next_state)``; pure and deterministic.
+
+    A release in the same tick as an e-stop does not clear it (the stop wins). A release
+    clears only the e-stop latch; other causes still hold the robot until they clear and the
+    resume delay has passed.
+    """
+    estop = state.estop_latched
+    if inputs.estop:
+        estop = True
+    elif inputs.release:
+        estop = False
+    faults = active_faults(inputs, cfg, state.obstacle_latched)
+    obstacle_latched = StopReason.OBSTACLE in faults
+    reasons = set(faults)
+    if estop:
+        reasons.add(StopReason.ESTOP)
+
+    if reasons:
+        health = Health.ESTOP if estop else Health.STOPPED
+        decision = SafetyDecision(False, health, frozenset(reasons), estop, 0.0)
+        return decision, SafetyState(estop, obstacle_latched, None, False)
+
+    if state.driving:
+        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0)
+        return decision, SafetyState(False, False, state.healthy_since, True)
+
+    since = state.healthy_since if state.healthy_since is not None else inputs.now
+    waited = inputs.now - since
+    if waited >= cfg.resume_delay:
+        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0)
+        return decision, SafetyState(False, False, since, True)
+    decision = SafetyDecision(False, Health.RECOVERING, frozenset(), False, cfg.resume_delay - waited)
+    return decision, SafetyState(False, False, since, False)
+
+
+class SafetySupervisor:
+    """Holds :class:`SafetyState` between ticks around the pure :func:`evaluate`."""
+
+    def __init__(self, cfg: SafetyConfig):
+        self.cfg = cfg
+        self.state = SafetyState()
+        self.last: Optional[SafetyDecision] = None
+
+    def step(self, inputs: SafetyInputs) -> SafetyDecision:
+        decision, self.state = evaluate(self.state, inputs, self.cfg)
+        self.last = decision
+        return decision
+
+
+def nearest_obstacle_distance(scan: Scan, robot_radius: float) -> float:
+    """Gap (m) between the robot's disk and the closest valid return of ``scan``.
+
+    The scan is in the robot frame with beams measured from the robot origin (see
+    :class:`agv_runtime.types.Scan`), so a return at range r is ``r - robot_radius`` from the
+    disk; negative means inside it. ``math.inf`` when the scan has no valid return. The check
+    is omnidirectional on purpose: a stop must not depend on the planner's idea of the heading.
+    """
+    if scan.count == 0:
+        return math.inf
+    r = np.where(scan.valid, scan.ranges, np.inf)
+    nearest = float(r.min())
+    return nearest - robot_radius if math.isfinite(nearest) else math.inf
