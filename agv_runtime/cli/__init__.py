@@ -18,6 +18,7 @@ from agv_runtime import __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("agv_runtime.cli.plan", "plan a safe global path with key points on a map"),
     "bench": ("tools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
+    "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
 }
 
 

@@ -1,0 +1,1 @@
+"""Data only: JSON Schemas of agv-runtime's own MCAP channels."""

@@ -1,0 +1,446 @@
+"""MCAP recorder: every channel with Foxglove schema names and valid JSON, chunk bounds,
+crash loss <= 1 s and recovery, rotation by size and time, write errors never raise."""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import errno
+import io
+import json
+import logging
+import shutil
+import threading
+import time
+from pathlib import Path
+
+import can
+import jsonschema
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from agv_runtime.cli import main as cli_main
+from agv_runtime.config.sections.recorder import RecorderConfig
+from agv_runtime.config.sections.safety import SafetyConfig
+from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
+from agv_runtime.recorder import messages as msgs
+from agv_runtime.recorder.schemas import schema_bytes, schema_json
+from agv_runtime.types import Pose2D, Scan, VelocityCommand
+
+FOXGLOVE_DIR = Path(__file__).resolve().parents[1] / "agv_runtime" / "recorder" / "schemas" / "foxglove"
+
+
+@dataclasses.dataclass(frozen=True)
+class Feedback:  # the shape of drivers.motor's WheelFeedback
+    stamp: float
+    left_rad_s: float
+    right_rad_s: float
+    left_pos_rad: float
+    right_pos_rad: float
+    state: str
+    fault: object
+
+
+@dataclasses.dataclass(frozen=True)
+class Diag:  # planner diagnostics are a dataclass with numpy fields
+    status: str
+    subgoal_index: int
+    r_win: float
+    window: np.ndarray
+
+
+class FakeClock:
+    def __init__(self, t: float = 1000.0):
+        self.t = t
+        self.lock = threading.Lock()
+
+    def __call__(self) -> float:
+        with self.lock:
+            return self.t
+
+    def advance(self, dt: float) -> None:
+        with self.lock:
+            self.t += dt
+
+
+def cfg(**kw) -> RecorderConfig:
+    base = dict(min_free_bytes=0, fsync=False)
+    base.update(kw)
+    return RecorderConfig(**base)
+
+
+def small_map() -> GridMap:
+    occ = np.zeros((20, 30), dtype=np.int8)
+    occ[5:8, 10:12] = 100
+    occ[0, 0] = -1
+    return GridMap(occ, 0.1, -1.0, -0.5, name="test")
+
+
+def scan_at(stamp: float) -> Scan:
+    r = np.linspace(0.5, 8.0, 541)
+    r[10] = np.nan
+    return Scan.from_ranges(stamp, -2.356194490192345, np.deg2rad(0.5), r)
+
+
+def record_everything(rec: McapRecorder, t: float) -> None:
+    rec.set_map(small_map(), t)
+    rec.record_lidar_telegram(b"\x02sSN LMDscandata 1 ...\x03", t)
+    rec.record_can_frame("rx", can.Message(arbitration_id=0x181, data=bytes([1, 2, 3, 4]), is_extended_id=False), t)
+    rec.record_can_frame("tx", can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False), t)
+    rec.record_scan(scan_at(t))
+    rec.record_pose(Pose2D(1.5, -0.5, 0.7), t)
+    rec.record_plan(np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0]]), np.array([[0.0, 0.0], [2.0, 1.0]]), t)
+    rec.record_window((1.5, -0.5), 1.2, t, subgoal_xy=(2.0, 1.0))
+    rec.record_command(VelocityCommand(0.0, 0.0), t, planner_cmd=VelocityCommand(0.4, 0.1), wheels=(0.0, 0.0),
+                       allowed=False)
+    rec.record_wheel_feedback(Feedback(t, 1.0, 1.1, 10.0, 11.0, "operation_enabled", None))
+    rec.record_diagnostics(Diag("tracking", 3, 1.2, np.array([0.1, np.inf])), t)
+    sup = SafetySupervisor(SafetyConfig())
+    decision = sup.step(SafetyInputs(t, None, 0.02, t, False, True, 0, 2.0))
+    rec.record_health(decision, t, extra={"recorder": rec.status.as_dict(), "scan_age_ms": np.float64(4.0)})
+    rec.log(msgs.LOG_WARNING, "a warning", t, name="test", file="x.py", line=7)
+
+
+def read_all(path: Path):
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        items = [(s, c, m) for s, c, m in reader.iter_messages(log_time_order=False)]
+    return summary, items
+
+
+def test_vendored_schemas_are_the_foxglove_package_files():
+    for name in ("LaserScan", "PoseInFrame", "FrameTransform", "Grid", "SceneUpdate", "Log"):
+        data = (FOXGLOVE_DIR / f"{name}.json").read_bytes()
+        assert schema_bytes(f"foxglove.{name}") == data
+        schema = json.loads(data)
+        assert schema["title"] == f"foxglove.{name}"
+        assert "$ref" not in data.decode()
+        jsonschema.Draft7Validator.check_schema(schema)
+    assert "@foxglove/schemas" in (FOXGLOVE_DIR / "README.md").read_text()
+
+
+def test_file_holds_every_channel_with_valid_json(tmp_path: Path):
+    clock = FakeClock()
+    rec = McapRecorder(cfg(), tmp_path, robot_id="r1", clock=clock, wall_clock=lambda: 1.7e9)
+    rec.start()
+    record_everything(rec, clock())
+    status = rec.close()
+    assert status.state is RecorderState.CLOSED and status.dropped == 0 and status.encode_errors == 0
+    assert len(rec.files) == 1
+    summary, items = read_all(rec.files[0])
+    topics = {c.topic: c for c in summary.channels.values()}
+    expected = {c.topic: c.schema for c in CHANNELS}
+    assert set(topics) == set(expected)
+    for topic, ch in topics.items():
+        schema = summary.schemas[ch.schema_id]
+        assert schema.name == expected[topic]
+        assert schema.encoding == "jsonschema" and ch.message_encoding == "json"
+        assert schema.data == schema_bytes(schema.name)
+    seen = {}
+    for schema, channel, message in items:
+        body = json.loads(message.data)
+        jsonschema.validate(body, json.loads(schema.data))
+        seen.setdefault(channel.topic, []).append(body)
+    assert set(seen) == set(expected), "every channel has a message"
+    assert len(seen["/map"]) == 1
+    # Spot checks of content and units.
+    scan = seen["/scan"][0]
+    assert len(scan["ranges"]) == 541 and scan["ranges"][10] == 0.0
+    assert scan["start_angle"] == pytest.approx(-2.356194490192345)
+    assert scan["end_angle"] == pytest.approx(2.356194490192345)
+    tf = seen["/tf"][0]
+    assert tf["parent_frame_id"] == "map" and tf["child_frame_id"] == "base_link"
+    assert tf["rotation"]["z"] == pytest.approx(np.sin(0.35)) and tf["translation"]["x"] == 1.5
+    grid = seen["/map"][0]
+    occ = np.frombuffer(base64.b64decode(grid["data"]), dtype=np.int8).reshape(20, 30)
+    assert np.array_equal(occ, small_map().occupancy) and grid["column_count"] == 30
+    assert base64.b64decode(seen["/can/rx"][0]["data"]) == bytes([1, 2, 3, 4]) and seen["/can/rx"][0]["id"] == 0x181
+    assert seen["/can/tx"][0]["direction"] == "tx"
+    diag = seen["/planner/diagnostics"][0]
+    assert diag["status"] == "tracking" and diag["window"] == [0.1, None]
+    health = seen["/health"][0]
+    assert health["state"] == "stopped" and health["reasons"] == ["no_scan"] and health["allowed"] is False
+    assert health["scan_age_ms"] == 4.0 and health["recorder"]["state"] == "recording"
+    assert seen["/log"][0]["level"] == 3 and seen["/log"][0]["message"] == "a warning"
+    assert seen["/cmd"][0]["planner_v"] == 0.4 and seen["/cmd"][0]["allowed"] is False
+    # Log times are wall clock: wall offset + monotonic stamp.
+    sec = seen["/scan"][0]["timestamp"]["sec"]
+    assert abs(sec - 1.7e9) < 2
+    metadata = {}
+    with open(rec.files[0], "rb") as f:
+        for m in make_reader(f).iter_metadata():
+            metadata[m.name] = m.metadata
+    assert metadata["clock"]["robot_id"] == "r1"
+    assert int(metadata["clock"]["wall_minus_monotonic_ns"]) == round((1.7e9 - 1000.0) * 1e9)
+
+
+def test_chunks_are_bounded_by_size(tmp_path: Path):
+    rec = McapRecorder(cfg(chunk_size=8192), tmp_path)
+    rec.start()
+    t = time.monotonic()
+    for k in range(150):
+        rec.record_scan(scan_at(t + 0.02 * k))
+    rec.close()
+    summary, items = read_all(rec.files[0])
+    assert len(items) == 150
+    biggest = max(len(m.data) for _, _, m in items)
+    assert len(summary.chunk_indexes) > 10
+    # The first chunk also carries the schema and channel records (the SceneUpdate schema alone is
+    # ~50 KB); after that, a chunk closes once it passes chunk_size: at most one message over.
+    preamble = sum(len(s.data) + len(s.name) + 64 for s in summary.schemas.values()) + 128 * len(summary.channels)
+    first, *rest = sorted(summary.chunk_indexes, key=lambda ci: ci.chunk_start_offset)
+    assert first.uncompressed_size <= 8192 + biggest + preamble
+    for ci in rest:
+        assert ci.uncompressed_size <= 8192 + biggest + 64
+
+
+def test_crash_loses_at_most_one_second_and_is_recovered(tmp_path: Path):
+    """Big chunks (never full), so only the age limit flushes; snapshot the file as a crash would."""
+    rec = McapRecorder(cfg(chunk_size=64 * 1024 * 1024, chunk_max_age=0.5), tmp_path / "rec")
+    rec.start()
+    t0 = time.monotonic()
+    stamps = []
+    while time.monotonic() - t0 < 1.6:
+        t = time.monotonic()
+        rec.record_pose(Pose2D(t - t0, 0.0, 0.0), t)
+        stamps.append(t)
+        time.sleep(0.02)
+    crash_at = time.monotonic()
+    crashed = tmp_path / "crashed.mcap"
+    shutil.copyfile(rec.files[0], crashed)  # what the disk holds at the crash
+    rec.close()
+    with pytest.raises(Exception):
+        with open(crashed, "rb") as f:
+            list(make_reader(f).iter_messages())
+    out = tmp_path / "recovered.mcap"
+    report = recover(crashed, out)
+    assert not report.complete and report.damage_offset is not None
+    _, items = read_all(out)
+    got = {json.loads(m.data)["pose"]["position"]["x"] for _, c, m in items if c.topic == "/pose"}
+    must_have = [t - t0 for t in stamps if t <= crash_at - 1.0]
+    assert must_have, "the run must be longer than the loss bound"
+    assert all(any(abs(x - g) < 1e-9 for g in got) for x in must_have)
+    assert report.topics["/pose"] == len(got)
+
+
+def test_truncated_in_the_middle_is_recovered(tmp_path: Path):
+    rec = McapRecorder(cfg(chunk_size=4096), tmp_path)
+    rec.start()
+    t = time.monotonic()
+    for k in range(30):
+        record_everything(rec, t + 0.08 * k)
+    rec.close()
+    full = rec.files[0].read_bytes()
+    _, original = read_all(rec.files[0])
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(full[: len(full) // 2])
+    out = tmp_path / "fixed.mcap"
+    assert cli_main(["log-recover", str(cut), str(out)]) == 0
+    summary, items = read_all(out)
+    assert 0 < len(items) < len(original)
+    assert {c.topic for c in summary.channels.values()} == {c.topic for c in CHANNELS}
+    # Recovered messages are an exact prefix-in-order subset of the original ones.
+    orig = [(c.topic, m.log_time, m.data) for _, c, m in original]
+    rec_items = [(c.topic, m.log_time, m.data) for _, c, m in items]
+    assert rec_items == orig[: len(rec_items)]
+    checked = set()
+    for schema, c, m in items:
+        if c.topic not in checked:
+            jsonschema.validate(json.loads(m.data), json.loads(schema.data))
+            checked.add(c.topic)
+
+
+def test_recover_a_complete_file_keeps_everything(tmp_path: Path):
+    rec = McapRecorder(cfg(), tmp_path)
+    rec.start()
+    record_everything(rec, time.monotonic())
+    rec.close()
+    out = tmp_path / "copy.mcap"
+    report = recover(rec.files[0], out)
+    assert report.complete and report.messages == 14 and report.metadata == 1
+    assert [m.data for _, _, m in read_all(out)[1]] == [m.data for _, _, m in read_all(rec.files[0])[1]]
+
+
+def test_log_recover_cli_errors_are_one_line(tmp_path: Path, capsys):
+    assert cli_main(["log-recover", str(tmp_path / "missing.mcap"), str(tmp_path / "o.mcap")]) == 2
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(b"not an mcap file")
+    assert cli_main(["log-recover", str(bad), str(tmp_path / "o.mcap")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 2 and "not an MCAP file" in err[1] and "Traceback" not in "".join(err)
+
+
+def test_rotation_by_size_puts_map_and_channels_in_every_file(tmp_path: Path):
+    rec = McapRecorder(cfg(chunk_size=16 * 1024, max_file_bytes=64 * 1024, compression="none"), tmp_path)
+    rec.start()
+    t = time.monotonic()
+    rec.set_map(small_map(), t)
+    for k in range(400):
+        rec.record_scan(scan_at(t + 0.02 * k))
+        if k % 50 == 0:
+            time.sleep(0.15)  # let the writer's housekeeping see the file size
+    rec.close()
+    assert len(rec.files) >= 2
+    total_scans = 0
+    for path in rec.files:
+        summary, items = read_all(path)
+        assert {c.topic for c in summary.channels.values()} == {c.topic for c in CHANNELS}
+        maps = [m for _, c, m in items if c.topic == "/map"]
+        assert len(maps) == 1
+        total_scans += sum(1 for _, c, _ in items if c.topic == "/scan")
+    assert total_scans == 400
+
+
+def test_rotation_by_time(tmp_path: Path):
+    clock = FakeClock()
+    rec = McapRecorder(cfg(max_file_seconds=10.0), tmp_path, clock=clock)
+    rec.start()
+    rec.record_pose(Pose2D(0, 0, 0), clock())
+    deadline = time.monotonic() + 3.0
+    while rec.status.messages < 2 and time.monotonic() < deadline:  # the first file is open
+        time.sleep(0.01)
+    clock.advance(11.0)
+    while len(rec.files) < 2 and time.monotonic() < deadline:
+        time.sleep(0.02)
+    rec.record_pose(Pose2D(1, 0, 0), clock())
+    rec.close()
+    assert len(rec.files) == 2
+    first = [json.loads(m.data) for _, c, m in read_all(rec.files[0])[1] if c.topic == "/pose"]
+    second = [json.loads(m.data) for _, c, m in read_all(rec.files[1])[1] if c.topic == "/pose"]
+    assert [p["pose"]["position"]["x"] for p in first] == [0.0]
+    assert [p["pose"]["position"]["x"] for p in second] == [1.0]
+
+
+class FailingFile(io.RawIOBase):
+    """A file that accepts ``limit`` bytes, then fails like a full disk."""
+
+    def __init__(self, limit: int):
+        self.limit = limit
+        self.n = 0
+
+    def writable(self):
+        return True
+
+    def write(self, b):
+        if self.n + len(b) > self.limit:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        self.n += len(b)
+        return len(b)
+
+    def tell(self):
+        return self.n
+
+    def fileno(self):
+        raise OSError(errno.EBADF, "no fd")
+
+
+def test_write_error_stops_recording_with_an_alarm_and_never_raises(tmp_path: Path):
+    alarms = []
+    rec = McapRecorder(cfg(chunk_size=2048, chunk_max_age=0.05), tmp_path, on_alarm=alarms.append,
+                       opener=lambda p: FailingFile(20_000))
+    rec.start()
+    t = time.monotonic()
+    deadline = time.monotonic() + 5.0
+    k = 0
+    while rec.recording and time.monotonic() < deadline:
+        rec.record_scan(scan_at(t + 0.02 * k))  # must never raise
+        k += 1
+        time.sleep(0.002)
+    assert not rec.recording
+    assert rec.record_scan(scan_at(t)) is False
+    status = rec.close()
+    assert status.state is RecorderState.FAILED
+    assert alarms and "No space left on device" in alarms[0] and status.error == alarms[0]
+
+
+def test_low_disk_space_stops_recording_and_finishes_the_file(tmp_path: Path):
+    alarms = []
+    free = [10**9]
+    clock = FakeClock()
+    rec = McapRecorder(cfg(min_free_bytes=10**6), tmp_path, on_alarm=alarms.append, clock=clock,
+                       disk_free=lambda p: free[0])
+    rec.start()
+    rec.record_pose(Pose2D(0, 0, 0), clock())
+    time.sleep(0.1)
+    free[0] = 10
+    clock.advance(2.0)  # the disk is checked once a second
+    deadline = time.monotonic() + 3.0
+    while rec.recording and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert rec.close().state is RecorderState.FAILED
+    assert "disk almost full" in alarms[0]
+    _, items = read_all(rec.files[0])  # still a complete, indexed file
+    assert [c.topic for _, c, _ in items] == ["/pose", "/tf"]
+
+
+def test_unwritable_directory_alarms_instead_of_raising(tmp_path: Path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    alarms = []
+    rec = McapRecorder(cfg(), blocker / "logs", on_alarm=alarms.append)
+    rec.start()
+    deadline = time.monotonic() + 2.0
+    while rec.recording and time.monotonic() < deadline:
+        time.sleep(0.01)
+    rec.record_pose(Pose2D(0, 0, 0), 0.0)
+    assert rec.close().state is RecorderState.FAILED and alarms
+
+
+def test_full_queue_drops_without_blocking(tmp_path: Path):
+    gate = threading.Event()
+
+    def slow_open(path):
+        gate.wait(5.0)
+        return open(path, "xb")
+
+    rec = McapRecorder(cfg(queue_size=16), tmp_path, opener=slow_open)
+    rec.start()
+    results = [rec.record_pose(Pose2D(0, 0, 0), float(k)) for k in range(40)]
+    assert not all(results) and rec.status.dropped > 0
+    gate.set()
+    status = rec.close()
+    assert status.messages + status.dropped == 80  # pose + tf per call
+
+
+def test_disabled_recorder_writes_nothing(tmp_path: Path):
+    rec = McapRecorder(cfg(enabled=False), tmp_path / "logs")
+    rec.start()
+    assert rec.record_pose(Pose2D(0, 0, 0), 0.0) is False
+    assert rec.close().state is RecorderState.DISABLED
+    assert not (tmp_path / "logs").exists()
+
+
+def test_encode_errors_are_counted_not_fatal(tmp_path: Path):
+    rec = McapRecorder(cfg(), tmp_path)
+    rec.start()
+    rec.record_wheel_feedback(Feedback(0.0, "fast", 0.0, 0.0, 0.0, "x", None))  # not a number
+    rec.record_pose(Pose2D(0, 0, 0), 0.0)
+    status = rec.close()
+    assert status.encode_errors == 1 and status.state is RecorderState.CLOSED
+    assert [c.topic for _, c, _ in read_all(rec.files[0])[1]] == ["/pose", "/tf"]
+
+
+def test_log_handler_records_log_lines(tmp_path: Path):
+    rec = McapRecorder(cfg(), tmp_path)
+    rec.start()
+    logger = logging.getLogger("agv.test.recorder")
+    handler = RecorderLogHandler(rec)
+    logger.addHandler(handler)
+    try:
+        logger.error("drive %s lost", "left")
+    finally:
+        logger.removeHandler(handler)
+    rec.close()
+    lines = [json.loads(m.data) for _, c, m in read_all(rec.files[0])[1] if c.topic == "/log"]
+    assert lines[0]["message"] == "drive left lost" and lines[0]["level"] == msgs.LOG_ERROR
+    assert lines[0]["name"] == "agv.test.recorder" and lines[0]["line"] > 0
+
+
+def test_empty_plan_deletes_the_path_entities():
+    body = msgs.plan_scene(np.zeros((0, 2)), None, 5)
+    jsonschema.validate(body, schema_json("foxglove.SceneUpdate"))
+    assert body["entities"] == [] and {d["id"] for d in body["deletions"]} == {"global_path", "key_points"}
