@@ -17,3 +17,8 @@ can:
   bitrate: 500000
 telemetry:
   robot_id: agv1
+  # Zenoh stays on 127.0.0.1 until a session config is chosen: see config/zenoh/ (robot-lan.json5,
+  # mtls-acl.json5) and set telemetry.zenoh.config_file.
+recorder:
+  # systemd's StateDirectory=agv (config/systemd/agv-runtime.service)
+  dir: /var/lib/agv/logs

@@ -15,3 +15,5 @@ can:
   channel: agv-sim
 telemetry:
   robot_id: sim1
+recorder:
+  dir: ../logs

@@ -313,7 +313,7 @@ def test_session_config_from_keys_is_loopback_without_multicast():
     assert "telemetry.zenoh.listen" in str(info.value)
 
 
-@pytest.mark.parametrize("name", ["loopback.json5", "robot-lan.json5", "mtls-acl.json5"])
+@pytest.mark.parametrize("name", ["loopback.json5", "loopback-client.json5", "robot-lan.json5", "mtls-acl.json5"])
 def test_shipped_zenoh_examples_load(name):
     path = REPO / "config" / "zenoh" / name
     cfg = load_config(None, [f"telemetry.zenoh.config_file={path}"])

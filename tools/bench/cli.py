@@ -12,6 +12,7 @@ import json
 
 BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
+    "recorder": ("tools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
 }
 
 

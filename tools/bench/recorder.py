@@ -1,0 +1,86 @@
+"""`agv bench recorder`: what recording and telemetry cost the control loop per tick.
+
+Per tick (like the loop will): scan (541 beams) + pose/tf + command + health + diagnostics into
+the MCAP recorder, and one state put on Zenoh (loopback, free port, no subscriber). Figures are
+the caller-side time per tick (what the loop pays; the writer thread's JSON and compression run
+beside it) and the writer's totals. Ticks are paced at --period so the writer keeps up as it
+would on the robot; use --period 0 for a flat-out burst (then drops are expected).
+"""
+
+from __future__ import annotations
+
+import argparse
+import asyncio
+import socket
+import tempfile
+import time
+
+import numpy as np
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--ticks", type=int, default=1000)
+    parser.add_argument("--period", type=float, default=0.01, help="pacing between ticks (s)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def run(args: argparse.Namespace) -> dict:
+    from agv_runtime.config.sections.recorder import RecorderConfig
+    from agv_runtime.config.sections.safety import SafetyConfig
+    from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
+    from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
+    from agv_runtime.recorder import McapRecorder
+    from agv_runtime.telemetry import Telemetry, payloads
+    from agv_runtime.types import Pose2D, Scan, VelocityCommand
+
+    ranges = np.linspace(0.5, 15.0, 541)
+    sup = SafetySupervisor(SafetyConfig())
+
+    async def main() -> dict:
+        with tempfile.TemporaryDirectory() as d:
+            rec = McapRecorder(RecorderConfig(fsync=False, min_free_bytes=0), d)
+            rec.start()
+            zcfg = ZenohSessionConfig(listen=[f"tcp/127.0.0.1:{_free_port()}"])
+            rec_ms, tel_ms = [], []
+            with Telemetry(TelemetryConfig(robot_id="bench", zenoh=zcfg)) as tel:
+                t0 = time.monotonic()
+                for k in range(args.ticks):
+                    now = time.monotonic()
+                    scan = Scan.from_ranges(now, -2.356194490192345, np.deg2rad(0.5), ranges)
+                    pose = Pose2D(0.01 * k, 0.0, 0.0)
+                    cmd = VelocityCommand(0.3, 0.0)
+                    dec = sup.step(SafetyInputs(now, now, 0.02, now, False, True, 0, 2.0))
+                    a = time.perf_counter()
+                    rec.record_scan(scan)
+                    rec.record_pose(pose, now)
+                    rec.record_command(cmd, now, planner_cmd=cmd, wheels=(3.5, 3.5), allowed=dec.allowed)
+                    rec.record_health(dec, now)
+                    rec.record_diagnostics({"status": "tracking", "subgoal_index": 2, "r_win": 1.2}, now)
+                    b = time.perf_counter()
+                    tel.publish_state(payloads.state_payload("bench", now, time.time(), pose, cmd, "tracking",
+                                                             payloads.health_fields(dec), subgoal=2))
+                    tel.publish_scan(scan)
+                    c = time.perf_counter()
+                    rec_ms.append((b - a) * 1e3)
+                    tel_ms.append((c - b) * 1e3)
+                    if args.period > 0:
+                        await asyncio.sleep(max(0.0, t0 + (k + 1) * args.period - time.monotonic()))
+            a = time.perf_counter()
+            status = rec.close(timeout=10.0)
+            close_ms = (time.perf_counter() - a) * 1e3
+            size = sum(p.stat().st_size for p in rec.files)
+        r, t = np.array(rec_ms), np.array(tel_ms)
+        return {
+            "ticks": args.ticks,
+            "recorder_enqueue_ms": {"p50": float(np.median(r)), "p99": float(np.percentile(r, 99)), "max": float(r.max())},
+            "telemetry_publish_ms": {"p50": float(np.median(t)), "p99": float(np.percentile(t, 99)), "max": float(t.max())},
+            "messages": status.messages, "dropped": status.dropped, "file_bytes": size,
+            "bytes_per_tick": size / max(1, args.ticks), "close_ms": close_ms,
+        }
+
+    return asyncio.run(main())
