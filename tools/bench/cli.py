@@ -15,6 +15,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "localize": ("tools.bench.localize", "scan-match localizer update time per 541-beam scan"),
     "sim": ("tools.bench.sim", "simulator: LMS111 ray casting, clearance, fast-runner ticks"),
     "lidar": ("tools.bench.lidar", "LMS111 LMDscandata decode time per telegram (CoLa A and B, 1081 points)"),
+    "recorder": ("tools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
 }
 
 
