@@ -1,0 +1,1 @@
+"""Deterministic map generators (shipped maps, benchmark maps)."""

@@ -1,0 +1,257 @@
+"""`agv bench plan`: risk map and safe A* timing, peak memory and GIL stalls.
+
+Cases (each in its own subprocess, so peak memory is per case):
+- warehouse maps of 1000², 2000² and 4000² cells at 0.05 m (``tools.maps.generate.warehouse``),
+  start (2, 2) m -> goal (W - 5, H - 5) m: risk-map build and plan (A* + key points);
+- a 2000² random-risk grid (R ~ U[0, 1), no obstacles; the hard case for a Manhattan H),
+  (0, 0) -> (1999, 1999), the compiled A* alone;
+- the plain heapq A* on the same 1000² warehouse risk map, in the same subprocess as the
+  compiled one, with the costs cross-checked;
+- GIL stalls: an asyncio loop ticking every 10 ms while plans run in a worker thread
+  (``run_in_executor``): the worst tick lateness, against the loop alone and against a control
+  (the same A* compiled without ``nogil``, which must stall the loop for about its run time).
+  On a loaded 2-core machine the residual lateness is CPU contention, not the GIL.
+
+Peak memory is the growth of the process's peak RSS over the phase (``/proc/self/clear_refs``
+resets the peak before each phase; VmHWM is read after it). Times are medians of ``--repeats``
+runs, wall clock, milliseconds. Figures are noisy on a shared 2-core machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs per case (median), default 5")
+    parser.add_argument("--sizes", default="1000,2000,4000", help="warehouse sizes in cells (comma list)")
+    parser.add_argument("--case", help=argparse.SUPPRESS)  # internal: run one case in this process
+
+
+def run(args: argparse.Namespace) -> dict:
+    if args.case:
+        return _run_case(args.case, args.repeats)
+    sizes = [int(s) for s in args.sizes.split(",") if s.strip()]
+    cases = [f"warehouse:{n}" for n in sizes] + ["random:2000", "heapq:1000", "gil:2000"]
+    results = {}
+    for case in cases:
+        results[case] = _subprocess(case, args.repeats if not case.startswith("heapq") else max(1, min(3, args.repeats)))
+    table = []
+    for n in sizes:
+        r = results[f"warehouse:{n}"]
+        table.append({"case": f"warehouse {n}x{n}", "risk_ms": r["risk_ms"], "plan_ms": r["plan_ms"],
+                      "astar_ms": r["astar_ms"], "expanded": r["expanded"], "risk_peak_mb": r["risk_peak_mb"],
+                      "plan_peak_mb": r["plan_peak_mb"]})
+    rr = results["random:2000"]
+    table.append({"case": "random-risk 2000x2000", "risk_ms": None, "plan_ms": rr["astar_ms"], "astar_ms": rr["astar_ms"],
+                  "expanded": rr["expanded"], "risk_peak_mb": None, "plan_peak_mb": rr["plan_peak_mb"]})
+    hq = results["heapq:1000"]
+    table.append({"case": "heapq A* warehouse 1000x1000", "risk_ms": None, "plan_ms": hq["heapq_ms"],
+                  "astar_ms": hq["heapq_ms"], "expanded": hq["heapq_expanded"], "risk_peak_mb": None,
+                  "plan_peak_mb": hq["heapq_peak_mb"]})
+    return {
+        "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
+        "table": table,
+        "heapq_speedup_1000": hq["speedup"],
+        "heapq_cost_equal": hq["cost_equal"],
+        "gil": results["gil:2000"],
+        "cases": results,
+    }
+
+
+def _subprocess(case: str, repeats: int) -> dict:
+    cmd = [sys.executable, "-m", "tools.bench.plan", "--case", case, "--repeats", str(repeats)]
+    # A fixed mmap threshold makes glibc return big freed blocks to the OS, so a phase's peak RSS
+    # is not hidden by memory an earlier phase freed but kept resident.
+    env = dict(os.environ, MALLOC_MMAP_THRESHOLD_="131072", MALLOC_TRIM_THRESHOLD_="131072")
+    proc = subprocess.run(cmd, cwd=REPO, env=env, capture_output=True, text=True, timeout=1800)
+    if proc.returncode != 0:
+        last = (proc.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"bench case {case} failed: {last}")
+    return json.loads(proc.stdout.strip().splitlines()[-1])
+
+
+# --------------------------------------------------------------------------- in the subprocess
+
+
+def _reset_peak() -> bool:
+    try:
+        with open("/proc/self/clear_refs", "w") as f:
+            f.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _rss_mb(field: str) -> float:
+    with open("/proc/self/status") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+class _Peak:
+    """Peak RSS growth (MB) over a ``with`` block."""
+
+    def __enter__(self):
+        _reset_peak()
+        self.base = _rss_mb("VmRSS")
+        return self
+
+    def __exit__(self, *exc):
+        self.mb = max(0.0, _rss_mb("VmHWM") - self.base)
+        return False
+
+
+def _median_ms(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append((time.perf_counter() - t0) * 1e3)
+    return statistics.median(times), out
+
+
+def _warehouse_planner(n: int):
+    import numpy as np  # noqa: F401
+
+    from agv_runtime.config.sections.planner_global import GlobalPlannerConfig
+    from agv_runtime.planning.global_planner import GlobalPlanner
+    from tools.maps.generate import warehouse
+
+    grid = warehouse(n * 0.05, n * 0.05, 0.05, name=f"warehouse{n}")
+    cfg = GlobalPlannerConfig()
+    return grid, cfg, GlobalPlanner, (2.0, 2.0), (n * 0.05 - 5.0, n * 0.05 - 5.0)
+
+
+def _run_case(case: str, repeats: int) -> dict:
+    import numpy as np
+
+    from agv_runtime.planning import astar as astar_mod
+    from agv_runtime.planning.global_planner import warm_up
+    from agv_runtime.planning.risk import build_risk_map
+
+    warm_up()
+    kind, _, size = case.partition(":")
+    n = int(size)
+    if kind == "warehouse":
+        grid, cfg, GlobalPlanner, start, goal = _warehouse_planner(n)
+        with _Peak() as p_risk:
+            risk_ms, rm = _median_ms(lambda: build_risk_map(grid, 0.25, cfg, use_cache=False), repeats)
+        planner = GlobalPlanner(grid, 0.25, cfg)
+        with _Peak() as p_plan:
+            plan_ms, plan = _median_ms(lambda: planner.plan(start, goal), repeats)
+        s = tuple(int(v) for v in plan.path_cells[0])
+        g = tuple(int(v) for v in plan.path_cells[-1])
+        astar_ms, _ = _median_ms(lambda: astar_mod.astar(planner.risk_map.risk, s, g), repeats)
+        return {"cells": n * n, "risk_ms": risk_ms, "plan_ms": plan_ms, "astar_ms": astar_ms,
+                "expanded": plan.expanded, "path_cells": int(plan.path_cells.shape[0]),
+                "key_points": int(len(plan.key_point_indices)), "cost": plan.cost,
+                "blocked_fraction": float(rm.cspace.mean()),
+                "risk_peak_mb": p_risk.mb, "plan_peak_mb": p_plan.mb}
+    if kind == "random":
+        risk = np.random.default_rng(1).random((n, n))
+        with _Peak() as p_plan:
+            ms, res = _median_ms(lambda: astar_mod.astar(risk, (0, 0), (n - 1, n - 1)), repeats)
+        return {"cells": n * n, "astar_ms": ms, "expanded": res.expanded, "cost": res.cost,
+                "plan_peak_mb": p_plan.mb}
+    if kind == "heapq":
+        grid, cfg, GlobalPlanner, start, goal = _warehouse_planner(n)
+        planner = GlobalPlanner(grid, 0.25, cfg)
+        plan = planner.plan(start, goal)
+        s = tuple(int(v) for v in plan.path_cells[0])
+        g = tuple(int(v) for v in plan.path_cells[-1])
+        risk = planner.risk_map.risk
+        fast_ms, fast = _median_ms(lambda: astar_mod.astar(risk, s, g), max(repeats, 3))
+        with _Peak() as p:
+            ref_ms, ref = _median_ms(lambda: astar_mod.astar_reference(risk, s, g), repeats)
+        return {"cells": n * n, "compiled_ms": fast_ms, "heapq_ms": ref_ms, "speedup": ref_ms / fast_ms,
+                "heapq_expanded": ref.expanded, "compiled_expanded": fast.expanded,
+                "cost_equal": bool(abs(ref.cost - fast.cost) <= 1e-9 * max(1.0, abs(ref.cost))),
+                "heapq_peak_mb": p.mb}
+    if kind == "gil":
+        return _gil_case(n, repeats)
+    raise SystemExit(f"unknown bench case {case!r}")
+
+
+def _gil_case(n: int, repeats: int) -> dict:
+    """Worst lateness of a 10 ms asyncio ticker while plans run in a worker thread."""
+    import asyncio
+
+    import numpy as np
+
+    from agv_runtime.planning import astar as astar_mod
+
+    grid, cfg, GlobalPlanner, start, goal = _warehouse_planner(n)
+    planner = GlobalPlanner(grid, 0.25, cfg)
+    obstacles = np.array([[x, 20.0] for x in np.arange(40.0, 60.0, 0.05)])  # a fresh wall for the replan
+    risk = np.random.default_rng(1).random((n, n))
+    from numba import njit
+
+    # Control: the same A* compiled without nogil. It must show a stall of about its run time,
+    # which proves the ticker can see a GIL holder.
+    holding = njit(astar_mod.astar_core.py_func)
+    s = tuple(int(v) for v in planner.plan(start, goal).path_cells[0])
+    g = tuple(int(v) for v in planner.plan(start, goal).path_cells[-1])
+    holding(planner.risk_map.risk, s[0], s[1], g[0], g[1], 0)  # compile before measuring
+    jobs = {
+        "control_astar_holding_gil": lambda: holding(planner.risk_map.risk, s[0], s[1], g[0], g[1], 0),
+        "plan_warehouse": lambda: planner.plan(start, goal),
+        "replan_extra_obstacles": lambda: planner.plan(start, goal, extra_obstacles_xy=obstacles),
+        "astar_random_risk": lambda: astar_mod.astar(risk, (0, 0), (n - 1, n - 1)),
+    }
+
+    async def ticker(stop: asyncio.Event, late: list[float]) -> None:
+        period = 0.010
+        loop = asyncio.get_running_loop()
+        next_t = loop.time() + period
+        while not stop.is_set():
+            await asyncio.sleep(max(0.0, next_t - loop.time()))
+            late.append((loop.time() - next_t) * 1e3)
+            next_t += period
+
+    async def measure(job) -> dict:
+        loop = asyncio.get_running_loop()
+        stop = asyncio.Event()
+        late: list[float] = []
+        task = asyncio.create_task(ticker(stop, late))
+        await asyncio.sleep(0.05)
+        late.clear()
+        t0 = time.perf_counter()
+        for _ in range(repeats):
+            if job is None:
+                await asyncio.sleep(0.2)
+            else:
+                await loop.run_in_executor(None, job)
+        busy = (time.perf_counter() - t0) * 1e3
+        stop.set()
+        await task
+        return {"max_late_ms": max(late), "p99_late_ms": float(np.percentile(late, 99)), "ticks": len(late),
+                "busy_ms": busy}
+
+    async def main() -> dict:
+        out = {"idle_loop": await measure(None)}
+        for name, job in jobs.items():
+            out[name] = await measure(job)
+        return out
+
+    return asyncio.run(main())
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser()
+    add_arguments(parser)
+    ns = parser.parse_args()
+    if not ns.case:
+        raise SystemExit("use `agv bench plan`")
+    print(json.dumps(_run_case(ns.case, ns.repeats)))
