@@ -14,6 +14,8 @@ BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
     "localize": ("tools.bench.localize", "scan-match localizer update time per 541-beam scan"),
     "sim": ("tools.bench.sim", "simulator: LMS111 ray casting, clearance, fast-runner ticks"),
+    "lidar": ("tools.bench.lidar", "LMS111 LMDscandata decode time per telegram (CoLa A and B, 1081 points)"),
+    "recorder": ("tools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
     "local": ("tools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
 }
 
