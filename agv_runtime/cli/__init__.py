@@ -18,6 +18,8 @@ from agv_runtime import __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("agv_runtime.cli.plan", "plan a safe global path with key points on a map"),
     "bench": ("tools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
+    "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
+    "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
 }
 
 
