@@ -17,3 +17,15 @@ can:
   bitrate: 500000
 telemetry:
   robot_id: agv1
+drives:
+  profile: zlac8015d
+  node_id: 1
+  wheel_radius: 0.085
+  track_width: 0.40
+  gear_ratio: 1.0
+  encoder_cpr: 4096  # measure counts per wheel revolution on the unit (can_drive.md §2.1)
+  left_polarity: 1
+  right_polarity: -1
+  max_motor_rpm: 300
+  heartbeat_ms: 100
+  comm_loss_ms: 500

@@ -15,3 +15,7 @@ can:
   channel: agv-sim
 telemetry:
   robot_id: sim1
+drives:
+  profile: cia402
+  left_node_id: 1
+  right_node_id: 2
