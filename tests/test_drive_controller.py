@@ -162,7 +162,7 @@ def test_bring_up_sends_exactly_these_frames(profile, expected, master):
                 assert rig.mock.state(2) is State402.OPERATION_ENABLED
             await rig.ctl.stop()
             assert rig.mock.state(1) is State402.SWITCH_ON_DISABLED
-            assert (0x601, h("2B 40 60 00 00 00 00 00")) in rig.frames(0x601)
+            assert await until(lambda: (0x601, h("2B 40 60 00 00 00 00 00")) in rig.frames(0x601))
 
     run(body())
 
@@ -255,7 +255,7 @@ def test_heartbeat_loss_zeroes_survivor_quick_stops_and_recovers_on_return():
             after = rig.frames(0x201, since=mark)
             assert after and all(d == bytes(4) for _, d in after)  # keep-alive zeros only
             assert await until(lambda: abs(rig.mock.rpm(1)) < 1)
-            assert (0x602, h("2B 40 60 00 02 00 00 00")) in rig.frames(0x602)  # quick stop, best effort
+            assert await until(lambda: (0x602, h("2B 40 60 00 02 00 00 00")) in rig.frames(0x602))  # quick stop, best effort
             await asyncio.sleep(0.3)
             assert not rig.ctl.healthy  # still gone: recovery attempts fail
             rig.mock.power_cycle(2)  # plugged back in: boots with factory defaults
@@ -422,11 +422,11 @@ def test_cia402_drive_stops_itself_when_the_master_heartbeat_stops():
             await rig.start()
             rig.ctl.command_wheels(60 * RPM, 60 * RPM)
             assert await until(lambda: rig.mock.rpm(1) > 50)
-            assert rig.frames(0x77F)[-1] == (0x77F, b"\x05")  # this computer's heartbeat
+            assert await latest(rig, 0x77F, b"\x05") == b"\x05"  # this computer's heartbeat
             rig.run_task.cancel()  # the master "dies": no heartbeat, no RPDOs
             assert await until(lambda: rig.mock.state(1) is State402.QUICK_STOP_ACTIVE, 1.5)  # 0x6007 = 3
             assert rig.mock.state(2) is State402.QUICK_STOP_ACTIVE
-            assert (0x081, h("30 81 11 00 00 00 00 00")) in rig.frames(0x081)
+            assert await until(lambda: (0x081, h("30 81 11 00 00 00 00 00")) in rig.frames(0x081))
             assert await until(lambda: abs(rig.mock.rpm(1)) < 1 and abs(rig.mock.rpm(2)) < 1)
 
     run(body())

@@ -152,6 +152,7 @@ class DriveController:
         self._recovery: Optional[asyncio.Task] = None
         self._background: set[asyncio.Task] = set()
         self._sending_zero = False
+        self._closed = False
         self.events: list[DriveEvent] = []
         self.error_frames = 0
 
@@ -315,6 +316,7 @@ class DriveController:
 
     def close(self) -> None:
         """Stop receiving; shut the bus down if this controller opened it."""
+        self._closed = True
         for task in list(self._background):
             task.cancel()
         if self._notifier is not None:
@@ -447,6 +449,8 @@ class DriveController:
                 return
 
     def _send(self, cob_id: int, data: bytes) -> bool:
+        if self._bus is None or self._closed:
+            return False  # closed: callbacks still queued on the loop send nothing
         msg = message(cob_id, data)
         try:
             with self._network.send_lock:  # one writer at a time (the remote bus is a websocket)
@@ -488,6 +492,8 @@ class DriveController:
                 pass
 
     def _on_rx(self, msg: can.Message, t: float) -> None:
+        if self._closed:
+            return
         if self._on_frame is not None:
             self._on_frame("rx", msg)
         if msg.is_error_frame:
