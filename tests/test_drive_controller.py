@@ -171,7 +171,6 @@ def test_cia402_rpdo_bytes_signs_and_feedback():
     async def body():
         async with Rig("cia402") as rig:
             await rig.start()
-            t0 = asyncio.get_running_loop().time()
             rig.ctl.command_wheels(100 * RPM, 100 * RPM)  # both wheels forward at 100 rpm
             assert await latest(rig, 0x201, h("64 00 00 00")) == h("64 00 00 00")
             assert await latest(rig, 0x202, h("9C FF FF FF")) == h("9C FF FF FF")  # mirrored right motor: -100 rpm
@@ -189,7 +188,6 @@ def test_cia402_rpdo_bytes_signs_and_feedback():
             tp = rig.frames(0x181)[-1][1]
             assert len(tp) == 6 and int.from_bytes(tp[:2], "little") & 0x6F == 0x27
             assert len(rig.frames(0x281)[-1][1]) == 4
-            del t0
 
     run(body())
 
@@ -247,7 +245,6 @@ def test_heartbeat_loss_zeroes_survivor_quick_stops_and_recovers_on_return():
             fault = rig.ctl.fault
             assert fault.kind is FaultKind.HEARTBEAT_LOST and fault.node_id == 2
             assert not rig.ctl.healthy and rig.ctl.feedback().fault is fault
-            t_fault = asyncio.get_running_loop().time()
             assert await latest(rig, 0x201, bytes(4)) == bytes(4)  # survivor commanded to zero
             mark = time.monotonic()
             assert rig.ctl.command_wheels(60 * RPM, 60 * RPM) is False  # motion refused while faulted
@@ -266,7 +263,6 @@ def test_heartbeat_loss_zeroes_survivor_quick_stops_and_recovers_on_return():
             assert rig.mock.node(2).get(0x60FF) == 0 and rig.mock.node(1).get(0x60FF) == 0  # no old target resumed
             rig.ctl.command_wheels(30 * RPM, 30 * RPM)
             assert await until(lambda: rig.mock.rpm(2) < -25 and rig.mock.rpm(1) > 25)
-            del t_fault
 
     run(body())
 
@@ -423,7 +419,7 @@ def test_cia402_drive_stops_itself_when_the_master_heartbeat_stops():
             rig.ctl.command_wheels(60 * RPM, 60 * RPM)
             assert await until(lambda: rig.mock.rpm(1) > 50)
             assert await latest(rig, 0x77F, b"\x05") == b"\x05"  # this computer's heartbeat
-            rig.run_task.cancel()  # the master "dies": no heartbeat, no RPDOs
+            rig.ctl.close()  # the master "dies": no heartbeat, no RPDOs
             assert await until(lambda: rig.mock.state(1) is State402.QUICK_STOP_ACTIVE, 1.5)  # 0x6007 = 3
             assert rig.mock.state(2) is State402.QUICK_STOP_ACTIVE
             assert await until(lambda: (0x081, h("30 81 11 00 00 00 00 00")) in rig.frames(0x081))

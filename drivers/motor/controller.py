@@ -147,7 +147,6 @@ class DriveController:
         self._fb_stamp = 0.0
         self._last_command = 0.0
         self._last_rpdo = 0.0
-        self._last_master_hb = -1e9
         self._last_recovery = 0.0
         self._recovery: Optional[asyncio.Task] = None
         self._background: set[asyncio.Task] = set()
@@ -193,6 +192,10 @@ class DriveController:
                 self._routes[tpdo.cob_id] = ("tpdo", node, tpdo)
         self._notifier = can.Notifier(self._bus, [*self._network.listeners, _Receiver(self)], timeout=0.05)
         self._network.notifier = self._notifier
+        if self.profile.name == "cia402" and self.cfg.comm_loss_ms:
+            # From the first SDO on: a drive still watching a previous master's heartbeat (0x1016)
+            # must not time out in the middle of this bring-up.
+            self._spawn(self._produce_heartbeat())
         try:
             for node in self._nodes:
                 await self._bring_up(node)
@@ -244,8 +247,9 @@ class DriveController:
         )
 
     async def run(self) -> None:
-        """Supervise until cancelled: heartbeats, command timeout, RPDO keep-alive, the master
-        heartbeat (cia402) and recovery of faulted drives."""
+        """Supervise until cancelled: drive heartbeats, command timeout, RPDO keep-alive and
+        recovery of faulted drives. (This computer's own heartbeat, cia402, runs from start()
+        until close().)"""
         try:
             while True:
                 self.supervise(self._clock())
@@ -265,10 +269,6 @@ class DriveController:
                     f"(limit {timeout:.3f} s = {self.cfg.heartbeat_loss_factor} x {self.cfg.heartbeat_ms} ms)",
                     now,
                 ))
-        if self.profile.name == "cia402" and self.cfg.comm_loss_ms and self._state not in ("idle", "stopped"):
-            if now - self._last_master_hb >= self.cfg.master_heartbeat_ms / 1000.0:
-                self._last_master_hb = now
-                self._send(*codec.heartbeat_frame(self.cfg.master_node_id, codec.NmtState.OPERATIONAL))
         if any(self._target.values()) and now - self._last_command > self.cfg.command_timeout:
             self._target = {LEFT: 0, RIGHT: 0}
             self._emit(EventKind.COMMAND_TIMEOUT, f"no wheel command for {now - self._last_command:.3f} s: zero")
@@ -532,6 +532,11 @@ class DriveController:
         if emcy.code == 0:
             self._emit(EventKind.EMCY_RESET, f"drive node {node.node_id}: EMCY error reset", node.node_id)
             return
+        if not node.enabled:
+            # During bring-up or while already faulted: the statusword checks of the (re-)init
+            # decide; a stale EMCY (e.g. a previous master's heartbeat loss) is no new fault.
+            self._emit(EventKind.EMCY_INFO, f"drive node {node.node_id}: EMCY {codec.emcy_text(emcy.code)} while not enabled", node.node_id)
+            return
         self._report(DriveFault(
             FaultKind.EMCY, node.node_id,
             f"drive node {node.node_id}: EMCY {codec.emcy_text(emcy.code)}, error register 0x{emcy.register:02X}, data {emcy.data.hex(' ')}",
@@ -593,9 +598,19 @@ class DriveController:
                 self._sending_zero = False
         if fault.kind not in (FaultKind.SEND_FAILED, FaultKind.BUS_OFF) and self._loop is not None:
             for node in new:
-                task = self._loop.create_task(self._quick_stop(node))
-                self._background.add(task)
-                task.add_done_callback(self._background.discard)
+                self._spawn(self._quick_stop(node))
+
+    async def _produce_heartbeat(self) -> None:
+        """This computer's heartbeat (cia402: consumed by the drives through 0x1016 / 0x6007)."""
+        frame = codec.heartbeat_frame(self.cfg.master_node_id, codec.NmtState.OPERATIONAL)
+        while not self._closed:
+            self._send(*frame)
+            await asyncio.sleep(self.cfg.master_heartbeat_ms / 1000.0)
+
+    def _spawn(self, coro) -> None:
+        task = asyncio.get_running_loop().create_task(coro)
+        self._background.add(task)
+        task.add_done_callback(self._background.discard)
 
     async def _quick_stop(self, node: _Node) -> None:
         try:

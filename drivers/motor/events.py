@@ -38,6 +38,7 @@ class EventKind(str, Enum):
     COMMAND_TIMEOUT = "command_timeout"
     BUS_WARNING = "bus_warning"
     EMCY_RESET = "emcy_reset"
+    EMCY_INFO = "emcy_info"  # an EMCY from a drive not enabled (bring-up, already faulted): no new fault
     ENABLED = "enabled"
     STOPPED = "stopped"
 
