@@ -12,6 +12,7 @@ import json
 
 BENCHES: dict[str, tuple[str, str]] = {
     "plan": ("tools.bench.plan", "risk map and safe A* on generated warehouse maps"),
+    "drives": ("tools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
 }
 
 
