@@ -17,3 +17,7 @@ telemetry:
   robot_id: sim1
 recorder:
   dir: ../logs
+drives:
+  profile: cia402
+  left_node_id: 1
+  right_node_id: 2

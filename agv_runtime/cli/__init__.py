@@ -22,6 +22,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "lidar-dump": ("drivers.lms111.cli", "connect to a SICK LMS111 (real or mock) and print its scans"),
     "mock-lidar": ("tools.mock_lidar.cli", "run a mock SICK LMS111 TCP server (CoLa A/B) on 127.0.0.1"),
     "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
+    "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
+    "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
 }
 
 

@@ -17,6 +17,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "lidar": ("tools.bench.lidar", "LMS111 LMDscandata decode time per telegram (CoLa A and B, 1081 points)"),
     "recorder": ("tools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
     "local": ("tools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
+    "drives": ("tools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
 }
 
 
