@@ -152,9 +152,14 @@ def test_bring_up_sends_exactly_these_frames(profile, expected, master):
             assert sent == want
             # The drive's answers confirm each step: write OK, and the statusword walks SOD 0x0640 ->
             # RTSO 0x0621 -> SO 0x0633 -> OE 0x1637 (bits: remote, target reached, voltage enabled, zero speed).
+            # The sniffer runs on its own thread: wait until it has seen the last statusword reply.
+            def statuswords():
+                return [d for c, d in rig.frames(0x581) if d[:4] == h("4B 41 60 00")]
+
+            await until(lambda: len(statuswords()) >= 4)
             replies = rig.frames(0x581)
             assert (0x581, h("60 17 10 00 00 00 00 00")) in replies
-            sw = [d for c, d in replies if d[:4] == h("4B 41 60 00")]
+            sw = statuswords()
             assert [int.from_bytes(d[4:6], "little") for d in sw] == [0x0640, 0x0621, 0x0633, 0x1637]
             assert rig.ctl.healthy and rig.mock.state(1) is State402.OPERATION_ENABLED
             if profile == "cia402":

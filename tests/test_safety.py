@@ -35,9 +35,9 @@ def healthy(now: float, **changes) -> SafetyInputs:
     return dataclasses.replace(base, **changes)
 
 
-def driving_supervisor(t0: float = 0.0) -> tuple[SafetySupervisor, float]:
+def driving_supervisor(t0: float = 0.0, cfg: SafetyConfig = CFG) -> tuple[SafetySupervisor, float]:
     """A supervisor that has passed its start-up resume delay and is driving at time t."""
-    sup = SafetySupervisor(CFG)
+    sup = SafetySupervisor(cfg)
     t = t0
     while not sup.step(healthy(t)).allowed:
         t += T
@@ -86,7 +86,32 @@ def test_each_trigger_stops_in_the_tick_that_sees_it(change, reason):
     d = sup.step(healthy(t, **change))
     assert not d.allowed and d.health is Health.STOPPED
     assert d.reasons == {reason}
-    assert d.limit(GO) == STOP
+    if reason is StopReason.OBSTACLE:
+        # Translation is held; turning in place sweeps no new floor for a round robot.
+        assert d.turn_allowed and d.limit(GO) == VelocityCommand(0.0, GO.omega)
+    else:
+        assert not d.turn_allowed and d.limit(GO) == STOP
+
+
+def test_obstacle_stop_holds_turning_too_when_configured_or_combined():
+    cfg = dataclasses.replace(CFG, turn_when_blocked=False)
+    sup, t = driving_supervisor(cfg=cfg)
+    d = sup.step(healthy(t + T, nearest_obstacle=0.05))
+    assert not d.turn_allowed and d.limit(GO) == STOP
+    sup, t = driving_supervisor()
+    d = sup.step(healthy(t + T, nearest_obstacle=0.05, drive_fault=True))
+    assert not d.turn_allowed and d.limit(GO) == STOP
+
+
+def test_stop_zone_ignores_returns_beside_and_behind():
+    from agv_runtime.control.safety import stop_zone_gap
+
+    angles = np.array([-math.pi / 2, 0.0, math.pi / 2, math.pi])
+    # 0.32 m to the right, 1.0 m ahead, 0.31 m to the left, 0.3 m behind; disk 0.25, margin 0.05.
+    scan = Scan(0.0, -math.pi / 2, math.pi / 2, np.array([0.32, 1.0, 0.31, 0.3]), np.ones(4, bool))
+    assert stop_zone_gap(scan, 0.25, 0.05) == pytest.approx(1.0 - 0.30)
+    close = Scan(0.0, -math.pi / 2, math.pi / 2, np.array([0.32, 0.4, 0.31, 0.1]), np.array([1, 1, 1, 0], bool))
+    assert stop_zone_gap(close, 0.25, 0.05) == pytest.approx(0.10)
 
 
 def test_overrun_streak_below_limit_keeps_driving():
@@ -244,7 +269,10 @@ def test_never_allowed_while_any_check_fails(seq):
         if d.allowed:
             assert d.health is Health.OK and not d.reasons and not d.estop_latched
         else:
-            assert d.limit(GO) == STOP
+            held = d.limit(GO)
+            assert held.v == 0.0
+            assert held.omega == (GO.omega if d.turn_allowed else 0.0)
+            assert not d.turn_allowed or d.reasons == {StopReason.OBSTACLE}
 
 
 def test_nearest_obstacle_distance_from_disk():

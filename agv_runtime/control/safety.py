@@ -11,9 +11,13 @@ Rules (issue 6):
 * stale scan: no scan yet, or the newest is older than ``stale_scan_periods`` scan periods;
 * stale odometry: no wheel feedback yet, or older than ``odometry_timeout``;
 * a drive fault, a lost LiDAR link, ``overrun_streak_limit`` consecutive loop overruns;
-* an obstacle closer than ``stop_distance`` to the robot's disk (see
-  :func:`nearest_obstacle_distance`), released only beyond ``stop_distance + clear_hysteresis``
-  so a reading that flickers at the limit does not make the robot jerk;
+* an obstacle in the stop zone: a return the robot's disk (widened by ``lateral_margin``)
+  would touch within ``stop_distance`` of straight-ahead travel (see :func:`stop_zone_gap`),
+  released only beyond ``stop_distance + clear_hysteresis`` so a reading that flickers at the
+  limit does not make the robot jerk. This stop holds translation only: a round robot turning
+  in place sweeps no new floor, so the planner may still rotate away (``turn_when_blocked``),
+  which is what keeps a robot that faces a wall from being stuck there forever;
+* localization lost (the map-based localizer's confidence stayed low for its lost time);
 * an e-stop command: latched until an explicit release command, whatever else happens.
 
 A stop takes effect in the tick that sees the cause, so the wheels get zero within one period.
@@ -45,6 +49,7 @@ class StopReason(str, enum.Enum):
     OVERRUN_STREAK = "overrun_streak"
     OBSTACLE = "obstacle"
     ESTOP = "estop"
+    LOCALIZATION_LOST = "localization_lost"
 
 
 class Health(str, enum.Enum):
@@ -62,8 +67,8 @@ class SafetyInputs:
     """One tick's view of the world. Stamps are seconds on the loop's monotonic clock.
 
     ``scan_stamp`` / ``odometry_stamp`` are None before the first one arrived.
-    ``nearest_obstacle`` is the gap (m) between the robot's disk and the closest valid return
-    (``math.inf`` when none); compute it with :func:`nearest_obstacle_distance`.
+    ``nearest_obstacle`` is the free travel (m) straight ahead before the robot's widened disk
+    touches a valid return (``math.inf`` when none); compute it with :func:`stop_zone_gap`.
     ``estop`` / ``release`` are True in the tick where such a command arrived.
     """
 
@@ -77,6 +82,7 @@ class SafetyInputs:
     nearest_obstacle: float
     estop: bool = False
     release: bool = False
+    localization_lost: bool = False
 
 
 @dataclass(frozen=True)
@@ -101,10 +107,17 @@ class SafetyDecision:
     estop_latched: bool = False
     # Seconds until driving may resume while RECOVERING (0 otherwise).
     resume_in: float = 0.0
+    # True when the only cause is an obstacle ahead: turning in place is still safe.
+    turn_allowed: bool = False
 
     def limit(self, command: VelocityCommand) -> VelocityCommand:
-        """The command to send to the wheels: ``command`` if allowed, else zero velocity."""
-        return command if self.allowed else STOP
+        """The command to send to the wheels: ``command`` if allowed; when only an obstacle
+        ahead holds the robot, the turn-in-place part of it; else zero velocity."""
+        if self.allowed:
+            return command
+        if self.turn_allowed:
+            return VelocityCommand(0.0, command.omega)
+        return STOP
 
     def reason_names(self) -> list[str]:
         """Sorted reason names, for JSON."""
@@ -130,6 +143,8 @@ def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: boo
         reasons.add(StopReason.LIDAR_LINK_LOST)
     if inputs.overrun_streak >= cfg.overrun_streak_limit:
         reasons.add(StopReason.OVERRUN_STREAK)
+    if inputs.localization_lost:
+        reasons.add(StopReason.LOCALIZATION_LOST)
     gap = inputs.nearest_obstacle
     limit = cfg.stop_distance + (cfg.clear_hysteresis if obstacle_latched else 0.0)
     if not (gap >= limit):  # NaN gap: unknown clearance, so stop
@@ -157,7 +172,8 @@ def evaluate(state: SafetyState, inputs: SafetyInputs, cfg: SafetyConfig) -> tup
 
     if reasons:
         health = Health.ESTOP if estop else Health.STOPPED
-        decision = SafetyDecision(False, health, frozenset(reasons), estop, 0.0)
+        turn = cfg.turn_when_blocked and reasons == {StopReason.OBSTACLE}
+        decision = SafetyDecision(False, health, frozenset(reasons), estop, 0.0, turn)
         return decision, SafetyState(estop, obstacle_latched, None, False)
 
     if state.driving:
@@ -185,6 +201,28 @@ class SafetySupervisor:
         decision, self.state = evaluate(self.state, inputs, self.cfg)
         self.last = decision
         return decision
+
+
+def stop_zone_gap(scan: Scan, robot_radius: float, lateral_margin: float = 0.0) -> float:
+    """Free travel (m) straight ahead before a disk of ``robot_radius + lateral_margin`` touches
+    a valid return of ``scan`` (robot frame, beams from the robot origin); 0 when a return is
+    already inside the front half of that disk, ``math.inf`` when nothing is in the way.
+
+    Returns beside or behind the robot do not count: the planner only drives forward, so they
+    cannot be hit, and counting them would freeze a robot passing close along a shelf.
+    """
+    if scan.count == 0:
+        return math.inf
+    r = scan.ranges[scan.valid]
+    a = scan.angles[scan.valid]
+    width = robot_radius + lateral_margin
+    x = r * np.cos(a)
+    y = r * np.sin(a)
+    ahead = (x > 0.0) & (np.abs(y) < width)
+    if not ahead.any():
+        return math.inf
+    xs, ys = x[ahead], y[ahead]
+    return float(max(np.min(xs - np.sqrt(width * width - ys * ys)), 0.0))
 
 
 def nearest_obstacle_distance(scan: Scan, robot_radius: float) -> float:

@@ -6,6 +6,8 @@ Units: metres, seconds, motor rpm (before the gear); "drive units" are what the 
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import Literal
 
@@ -77,6 +79,11 @@ class DrivesConfig:
             raise ConfigError("comm_loss_ms", f"must be at least 2 x rpdo_period ({2000 * self.rpdo_period:.0f} ms)")
         if self.profile == "zlac8015d" and self.max_motor_rpm > 1000:
             raise ConfigError("max_motor_rpm", "the ZLAC8015D accepts at most 1000 rpm")
+
+    @property
+    def max_wheel_rad_s(self) -> float:
+        """Wheel speed limit (rad/s at the wheel) implied by ``max_motor_rpm`` and the gear."""
+        return self.max_motor_rpm * 2.0 * math.pi / (60.0 * self.gear_ratio)
 
     @property
     def heartbeat_timeout(self) -> float:

@@ -9,7 +9,13 @@ from agv_runtime.config.loader import spec
 
 @dataclass(frozen=True)
 class SafetyConfig:
-    stop_distance: float = spec(0.15, ge=0.0, doc="an obstacle closer than this to the robot's disk stops it (m)")
+    stop_distance: float = spec(
+        0.15, ge=0.0, doc="a return the robot's disk would touch within this much straight-ahead travel stops it (m)"
+    )
+    lateral_margin: float = spec(0.05, ge=0.0, doc="the stop zone is the disk widened by this on each side (m)")
+    turn_when_blocked: bool = spec(
+        True, doc="while only an obstacle ahead holds the robot, let it turn in place (a disk sweeps no new floor)"
+    )
     clear_hysteresis: float = spec(
         0.05, ge=0.0, doc="after an obstacle stop, the gap must exceed stop_distance + this before resuming (m)"
     )

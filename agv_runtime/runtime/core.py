@@ -1,0 +1,326 @@
+"""The runtime's deterministic heart: one control tick as a function of recorded inputs.
+
+:class:`RuntimeCore` joins the pose estimator, the hybrid planner, the safety supervisor and the
+wheel kinematics. It reads no clock and does no I/O: the shell (live runtime, fast simulator or
+offline replay) hands it a :class:`TickInputs` value every period and gets a
+:class:`TickOutput` back. Global planning is not done inside a tick: a tick may return a
+:class:`PlanJob`; the shell runs :meth:`RuntimeCore.compute_plan` off the loop (a worker
+thread live, synchronously in the simulator and replay) and hands the result back with
+:meth:`RuntimeCore.deliver_plan` *between* ticks. Because every input, including the tick
+before which a plan was delivered, is recorded, replay reproduces every command bit for bit.
+
+Frames and units: map frame poses (m, rad, REP-103); scans in the robot frame; times in
+seconds on the shell's clock (monotonic live, simulated time in the simulator).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Optional, Union
+
+import numpy as np
+
+from agv_runtime.config import Config
+from agv_runtime.control.kinematics import wheel_speeds
+from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
+from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
+from agv_runtime.localization.localizer import make_pose_estimator
+from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics, ReplanRequest
+from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
+
+
+# ----------------------------------------------------------------------------- commands
+@dataclass(frozen=True)
+class GoalRequest:
+    """Drive to (x, y) in the map frame (m); ``source`` says who asked (config, zenoh, cli)."""
+
+    x: float
+    y: float
+    source: str = "config"
+
+
+@dataclass(frozen=True)
+class EStop:
+    """Latched emergency stop; only a :class:`Release` clears it."""
+
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Release:
+    """Clear a latched e-stop (other stop causes still hold the robot until they clear)."""
+
+
+@dataclass(frozen=True)
+class SetPose:
+    """Reset the pose estimate (initial pose); ``rough`` asks the localizer for a wide search."""
+
+    pose: Pose2D
+    rough: bool = False
+
+
+@dataclass(frozen=True)
+class CancelGoal:
+    """Drop the current goal: the planner goes idle and the robot stops."""
+
+
+CoreCommand = Union[GoalRequest, EStop, Release, SetPose, CancelGoal]
+
+
+# ----------------------------------------------------------------------------- tick values
+@dataclass(frozen=True, eq=False)
+class TickInputs:
+    """Everything one tick may use, as the shell saw it at time ``now`` (s).
+
+    ``scan``: the newest scan (None before the first); ``scan_seq``: its sequence number in
+    the shell's scan stream, so a tick that sees no new scan does not feed the estimator twice.
+    ``odometry``: the newest cumulative wheel travel (None before the first feedback);
+    ``odometry_seq`` likewise. ``commands``: commands received since the previous tick, in
+    order.
+    """
+
+    now: float
+    scan: Optional[Scan] = None
+    scan_seq: int = -1
+    odometry: Optional[WheelOdometry] = None
+    odometry_seq: int = -1
+    drive_fault: bool = False
+    lidar_connected: bool = True
+    overrun_streak: int = 0
+    commands: tuple[CoreCommand, ...] = ()
+
+
+@dataclass(frozen=True, eq=False)
+class PlanJob:
+    """A global plan to compute off the loop: from ``start_xy`` to ``goal_xy`` (m, map frame).
+
+    ``obstacles_xy`` (M, 2): extra obstacle points for a replan (None for a new goal).
+    """
+
+    job_id: int
+    start_xy: tuple[float, float]
+    goal_xy: tuple[float, float]
+    obstacles_xy: Optional[np.ndarray] = None
+    reason: str = "goal"  # "goal", or the replan reason ("stall", "blocked")
+
+
+@dataclass(frozen=True, eq=False)
+class PlanOutcome:
+    """What came of a :class:`PlanJob`: a plan, or the planner's error message."""
+
+    job_id: int
+    plan: Optional[GlobalPlan] = None
+    error: str = ""
+    error_type: str = ""
+
+
+@dataclass(frozen=True, eq=False)
+class TickOutput:
+    """The tick's result. ``command`` goes to the wheels; ``planner_command`` is what the
+    planner wanted before the safety supervisor; ``wheels`` = (left, right) wheel speeds (rad/s
+    at the wheel, + drives the robot forward)."""
+
+    now: float
+    pose: Optional[PoseEstimate]
+    command: VelocityCommand
+    planner_command: VelocityCommand
+    wheels: tuple[float, float]
+    safety: SafetyDecision
+    diagnostics: Optional[LocalDiagnostics]
+    nearest_obstacle: float
+    plan_job: Optional[PlanJob] = None
+    mode: str = "idle"
+    goal: Optional[tuple[float, float]] = None
+    events: tuple[str, ...] = ()
+    localization: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- the core
+class RuntimeCore:
+    """Deterministic per-tick logic shared by the live runtime, the simulator and replay.
+
+    Not thread-safe except :meth:`compute_plan`, which only reads the immutable risk map and
+    may run in a worker thread while ticks go on.
+    """
+
+    def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None):
+        self.cfg = cfg
+        self.grid = grid
+        self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_)
+        self.planner = HybridPlanner(grid, cfg, self.global_planner)
+        self.estimator = make_pose_estimator(cfg, grid)
+        self.safety = SafetySupervisor(cfg.safety)
+        self.scan_period = 1.0 / cfg.lidar.frequency
+        self.max_wheel = cfg.drives.max_wheel_rad_s
+        self._last_scan_seq = -1
+        self._last_odom_seq = -1
+        self._next_job = 0
+        self._open_job: Optional[PlanJob] = None
+        self._goal: Optional[tuple[float, float]] = None
+        self._mode = "idle"
+        self._events: list[str] = []
+        x, y, th = cfg.mission.initial_pose
+        self._initial = Pose2D(float(x), float(y), float(th))
+        self._reset_pending: Optional[SetPose] = SetPose(self._initial, rough=False)
+        self._goal_pending: Optional[GoalRequest] = None
+        if cfg.mission.goal is not None:
+            self._goal_pending = GoalRequest(float(cfg.mission.goal[0]), float(cfg.mission.goal[1]), "config")
+
+    # ------------------------------------------------------------------ planning (off loop)
+    def compute_plan(self, job: PlanJob) -> PlanOutcome:
+        """Run safe A* + key points for ``job``; thread-safe, pure. Never raises PlanningError."""
+        try:
+            plan = self.global_planner.plan(job.start_xy, job.goal_xy, extra_obstacles_xy=job.obstacles_xy)
+        except PlanningError as exc:
+            return PlanOutcome(job.job_id, None, str(exc), type(exc).__name__)
+        return PlanOutcome(job.job_id, plan)
+
+    def deliver_plan(self, outcome: PlanOutcome) -> None:
+        """Hand a finished job back (between ticks). Stale jobs (superseded) are ignored."""
+        job = self._open_job
+        if job is None or outcome.job_id != job.job_id:
+            self._events.append(f"plan {outcome.job_id} ignored (superseded)")
+            return
+        self._open_job = None
+        if outcome.plan is not None:
+            self.planner.install_plan(outcome.plan)
+            self._mode = "driving"
+            self._events.append(f"plan {outcome.job_id} installed ({job.reason})")
+        elif job.reason == "goal":
+            self._mode = "idle"
+            self._goal = None
+            self.planner.cancel()
+            self._events.append(f"goal rejected: {outcome.error}")
+        else:
+            # A failed replan keeps the current plan; the local planner keeps dodging.
+            self._events.append(f"replan failed: {outcome.error}")
+
+    @property
+    def open_job(self) -> Optional[PlanJob]:
+        return self._open_job
+
+    @property
+    def goal(self) -> Optional[tuple[float, float]]:
+        return self._goal
+
+    # ------------------------------------------------------------------ one tick
+    def tick(self, inp: TickInputs) -> TickOutput:
+        now = float(inp.now)
+        estop = release = False
+        for cmd in inp.commands:
+            if isinstance(cmd, GoalRequest):
+                self._goal_pending = cmd
+            elif isinstance(cmd, EStop):
+                estop = True
+                self._events.append(f"e-stop: {cmd.reason or 'command'}")
+            elif isinstance(cmd, Release):
+                release = True
+                self._events.append("e-stop released")
+            elif isinstance(cmd, SetPose):
+                self._reset_pending = cmd
+            elif isinstance(cmd, CancelGoal):
+                self._goal_pending = None
+                self._goal = None
+                self._open_job = None
+                self._mode = "idle"
+                self.planner.cancel()
+                self._events.append("goal cancelled")
+
+        # Pose: reset (at the first odometry, so the estimator's clock starts there), then
+        # odometry, then the scan.
+        if inp.odometry is not None and inp.odometry_seq != self._last_odom_seq:
+            if self._reset_pending is not None:
+                self._reset(self._reset_pending, inp.odometry)
+                self._reset_pending = None
+            self.estimator.update_odometry(inp.odometry)
+            self._last_odom_seq = inp.odometry_seq
+        elif self._reset_pending is not None and self._reset_pending is not None and inp.odometry is not None:
+            self._reset(self._reset_pending, inp.odometry)
+            self._reset_pending = None
+        new_scan = inp.scan is not None and inp.scan_seq != self._last_scan_seq
+        if new_scan and self._reset_pending is None:
+            self.estimator.update_scan(inp.scan)
+        if new_scan:
+            self._last_scan_seq = inp.scan_seq
+        estimate = self.estimator.estimate() if self._reset_pending is None else None
+
+        plan_job: Optional[PlanJob] = None
+        if self._goal_pending is not None and estimate is not None:
+            g = self._goal_pending
+            self._goal_pending = None
+            self._goal = (g.x, g.y)
+            self._mode = "planning"
+            plan_job = self._new_job((estimate.pose.x, estimate.pose.y), self._goal, None, "goal")
+
+        diagnostics: Optional[LocalDiagnostics] = None
+        planner_cmd = STOP
+        if inp.scan is not None and estimate is not None:
+            result = self.planner.step(inp.scan, estimate.pose, now)
+            planner_cmd = result.command
+            diagnostics = result.diagnostics
+            req = diagnostics.replan_request
+            if req is not None and plan_job is None and self._open_job is None:
+                plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan")
+            if diagnostics.status == "goal_reached" and self._mode == "driving":
+                self._mode = "arrived"
+                self._events.append(f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
+
+        gap = (stop_zone_gap(inp.scan, self.cfg.robot.radius, self.cfg.safety.lateral_margin)
+               if inp.scan is not None else math.inf)
+        loc_lost = bool(getattr(self.estimator, "lost", False))
+        decision = self.safety.step(
+            SafetyInputs(
+                now=now,
+                scan_stamp=None if inp.scan is None else inp.scan.stamp,
+                scan_period=self.scan_period,
+                odometry_stamp=None if inp.odometry is None else inp.odometry.stamp,
+                drive_fault=inp.drive_fault,
+                lidar_connected=inp.lidar_connected,
+                overrun_streak=inp.overrun_streak,
+                nearest_obstacle=gap,
+                estop=estop,
+                release=release,
+                localization_lost=loc_lost,
+            )
+        )
+        command = decision.limit(planner_cmd)
+        wheels = wheel_speeds(command, self.cfg.drives.track_width, self.cfg.drives.wheel_radius, self.max_wheel)
+        events = tuple(self._events)
+        self._events.clear()
+        loc = {}
+        status = getattr(self.estimator, "status", None)
+        if callable(status):
+            loc = status().as_dict()
+        return TickOutput(
+            now=now,
+            pose=estimate,
+            command=command,
+            planner_command=planner_cmd,
+            wheels=wheels,
+            safety=decision,
+            diagnostics=diagnostics,
+            nearest_obstacle=gap,
+            plan_job=plan_job,
+            mode=self._mode,
+            goal=self._goal,
+            events=events,
+            localization=loc,
+        )
+
+    # ------------------------------------------------------------------ helpers
+    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str) -> PlanJob:
+        self._next_job += 1
+        job = PlanJob(self._next_job, (float(start_xy[0]), float(start_xy[1])),
+                      (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason)
+        self._open_job = job
+        return job
+
+    def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
+        try:
+            self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)  # type: ignore[call-arg]
+        except TypeError:
+            self.estimator.reset(cmd.pose, odom.stamp)
+        self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")

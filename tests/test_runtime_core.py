@@ -1,0 +1,96 @@
+"""RuntimeCore: the deterministic tick shared by the live runtime, the simulator and replay.
+
+A closed loop in simulated time: the simulator's ray caster makes scans, its robot model turns
+the core's wheel speeds into motion, and wheel travel comes back as odometry, as on the robot.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from agv_runtime.config import load_config
+from agv_runtime.control.safety import Health, StopReason
+from agv_runtime.localization.interface import WheelOdometry
+from agv_runtime.planning.map_io import load_map
+from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, TickInputs
+from agv_runtime.types import Pose2D
+from tools.sim.raycast import LidarModel, simulate_scan
+from tools.sim.robot import DriveGeometry, RobotState, step_robot
+from tools.sim.world import BoxObstacle, World
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def make(goal=(14.0, 8.0), extra=()):
+    cfg = load_config(REPO / "config" / "sim.yaml", [f"mission.initial_pose=[2.0, 8.0, 0.0]", *extra])
+    grid = load_map(REPO / "config" / "scenarios" / "maps" / "hall.yaml")
+    core = RuntimeCore(cfg, grid)
+    world = World(grid, boxes=(BoxObstacle((8.0, 8.0), (1.0, 2.0), 0.0),))
+    return cfg, grid, core, world
+
+
+def run(core, cfg, world, ticks, commands=None, start=Pose2D(2.0, 8.0, 0.0)):
+    """Closed loop; returns (outputs, true poses). Plans are computed synchronously and
+    delivered before the next tick, as the simulator and replay do."""
+    T = cfg.control.period
+    geom = DriveGeometry(cfg.drives.wheel_radius, cfg.drives.track_width, cfg.drives.max_wheel_rad_s, 40.0)
+    model = LidarModel.lms111(0.5, 50.0, 0.0)
+    rng = np.random.default_rng(0)
+    state = RobotState(start)
+    outs, poses = [], []
+    commands = commands or {}
+    for k in range(ticks):
+        t = k * T
+        sim = simulate_scan(world, state.pose, t, model, rng)
+        odom = WheelOdometry(t, state.left_pos_rad * geom.wheel_radius, state.right_pos_rad * geom.wheel_radius)
+        out = core.tick(TickInputs(now=t, scan=sim.scan, scan_seq=k, odometry=odom, odometry_seq=k,
+                                   commands=tuple(commands.get(k, ()))))
+        if out.plan_job is not None:
+            core.deliver_plan(core.compute_plan(out.plan_job))
+        state, _ = step_robot(state, out.wheels[0], out.wheels[1], T, geom, substeps=4)
+        outs.append(out)
+        poses.append(state.pose)
+    return outs, poses
+
+
+def test_reaches_goal_around_unknown_box_and_is_deterministic():
+    cfg, grid, core, world = make()
+    outs, poses = run(core, cfg, world, 800, {0: [GoalRequest(14.0, 8.0)]})
+    final = poses[-1]
+    assert math.hypot(final.x - 14.0, final.y - 8.0) < cfg.planner.local.goal_tolerance + 0.05
+    assert outs[-1].mode == "arrived"
+    assert any("goal reached" in e for o in outs for e in o.events)
+    # The robot went around the box (it sits on the straight line y = 8).
+    ys = np.array([p.y for p in poses if 7.0 < p.x < 9.0])
+    assert ys.size and np.all(np.abs(ys - 8.0) > 1.0 + cfg.robot.radius - 0.3)
+    # Same inputs, same commands, bit for bit.
+    cfg2, _, core2, world2 = make()
+    outs2, _ = run(core2, cfg2, world2, 800, {0: [GoalRequest(14.0, 8.0)]})
+    assert [(o.command.v, o.command.omega) for o in outs] == [(o.command.v, o.command.omega) for o in outs2]
+
+
+def test_estop_holds_until_release_and_goal_in_obstacle_is_rejected():
+    cfg, grid, core, world = make()
+    outs, _ = run(core, cfg, world, 120, {0: [GoalRequest(14.0, 8.0)], 40: [EStop("test")], 80: [Release()]})
+    assert outs[30].command.v > 0.0
+    held = outs[40:80]
+    assert all(o.command.v == 0.0 and o.command.omega == 0.0 for o in held)
+    assert all(o.safety.health == Health.ESTOP and StopReason.ESTOP in o.safety.reasons for o in held)
+    assert outs[-1].command.v > 0.0  # released, healthy again after resume_delay
+    # A goal inside a wall is refused with the planner's reason, and the robot stays idle.
+    cfg, grid, core, world = make()
+    outs, _ = run(core, cfg, world, 5, {0: [GoalRequest(0.02, 0.02)]})
+    assert any("goal rejected" in e for o in outs for e in o.events)
+    assert outs[-1].mode == "idle" and outs[-1].command.v == 0.0
+
+
+def test_no_scan_means_stop():
+    cfg, grid, core, world = make()
+    out = core.tick(TickInputs(now=0.0, odometry=WheelOdometry(0.0, 0.0, 0.0), odometry_seq=0,
+                               commands=(GoalRequest(14.0, 8.0),)))
+    assert out.command.v == 0.0 and StopReason.NO_SCAN in out.safety.reasons
+    assert out.plan_job is not None and out.plan_job.goal_xy == (14.0, 8.0)
