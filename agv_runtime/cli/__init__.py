@@ -24,6 +24,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
     "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
     "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
+    "monitor": ("tools.monitor.monitor_cli", "live view over Zenoh of the robots: pose, speed, mode, health, alarms"),
+    "goal": ("tools.monitor.goal_cli", "send a navigation goal X,Y to a robot over Zenoh"),
+    "stop": ("tools.monitor.stop_cli", "latched e-stop of a robot over Zenoh (until agv release)"),
+    "release": ("tools.monitor.release_cli", "release a robot's latched e-stop over Zenoh"),
 }
 
 
