@@ -231,15 +231,13 @@ class RuntimeCore:
 
         # Pose: reset (at the first odometry, so the estimator's clock starts there), then
         # odometry, then the scan.
-        if inp.odometry is not None and inp.odometry_seq != self._last_odom_seq:
+        if inp.odometry is not None:
             if self._reset_pending is not None:
                 self._reset(self._reset_pending, inp.odometry)
                 self._reset_pending = None
-            self.estimator.update_odometry(inp.odometry)
-            self._last_odom_seq = inp.odometry_seq
-        elif self._reset_pending is not None and self._reset_pending is not None and inp.odometry is not None:
-            self._reset(self._reset_pending, inp.odometry)
-            self._reset_pending = None
+            if inp.odometry_seq != self._last_odom_seq:
+                self.estimator.update_odometry(inp.odometry)
+                self._last_odom_seq = inp.odometry_seq
         new_scan = inp.scan is not None and inp.scan_seq != self._last_scan_seq
         if new_scan and self._reset_pending is None:
             self.estimator.update_scan(inp.scan)
