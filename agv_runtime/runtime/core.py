@@ -25,7 +25,7 @@ from agv_runtime.config import Config
 from agv_runtime.control.kinematics import wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
 from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
-from agv_runtime.localization.localizer import make_pose_estimator
+from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics, ReplanRequest
@@ -317,8 +317,8 @@ class RuntimeCore:
         return job
 
     def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
-        try:
-            self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)  # type: ignore[call-arg]
-        except TypeError:
+        if isinstance(self.estimator, ScanMatchLocalizer):
+            self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
+        else:
             self.estimator.reset(cmd.pose, odom.stamp)
         self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")
