@@ -26,7 +26,7 @@ import canopen
 from canopen.objectdictionary import ObjectDictionary
 
 from agv_runtime.config.sections.can import CanConfig, DrivesConfig
-from agv_runtime.control.kinematics import EncoderUnwrapper, saturate_wheels
+from agv_runtime.control.kinematics import saturate_wheels
 from drivers.motor import codec
 from drivers.motor.bus import BusOpenError, message, open_bus
 from drivers.motor.cia402 import (
@@ -40,6 +40,7 @@ from drivers.motor.cia402 import (
     is_fault,
 )
 from drivers.motor.events import DriveError, DriveEvent, DriveFault, EventKind, FaultKind
+from drivers.motor.feedback import FeedbackDecoder
 from drivers.motor.profiles import LEFT, RIGHT, SIDES, NodeLayout, PdoLayout, SdoCheck, SdoWrite, build_profile, wheel_scaling
 
 log = logging.getLogger(__name__)
@@ -142,9 +143,9 @@ class DriveController:
         self._state = "idle"
         self._fault: Optional[DriveFault] = None
         self._target = {LEFT: 0, RIGHT: 0}
-        self._vel_raw = {LEFT: 0, RIGHT: 0}
-        self._unwrap = {LEFT: EncoderUnwrapper(), RIGHT: EncoderUnwrapper()}
-        self._fb_stamp = 0.0
+        # TPDO -> wheel speeds/angles: the pure decoder replay uses too.
+        self._decoder = FeedbackDecoder(self.profile, self.scaling)
+        self.last_rx_stamp: Optional[float] = None
         self._last_command = 0.0
         self._last_rpdo = 0.0
         self._last_recovery = 0.0
@@ -235,13 +236,13 @@ class DriveController:
         return self.healthy
 
     def feedback(self) -> WheelFeedback:
-        p, s = self.profile, self.scaling
+        w = self._decoder.state()
         return WheelFeedback(
-            stamp=self._fb_stamp,
-            left_rad_s=s.wheel_rad_s(LEFT, p.feedback_rpm(self._vel_raw[LEFT])),
-            right_rad_s=s.wheel_rad_s(RIGHT, p.feedback_rpm(self._vel_raw[RIGHT])),
-            left_pos_rad=s.wheel_rad(LEFT, self._unwrap[LEFT].total),
-            right_pos_rad=s.wheel_rad(RIGHT, self._unwrap[RIGHT].total),
+            stamp=w.stamp,
+            left_rad_s=w.left_rad_s,
+            right_rad_s=w.right_rad_s,
+            left_pos_rad=w.left_pos_rad,
+            right_pos_rad=w.right_pos_rad,
             state=self._state,
             fault=self._fault,
         )
@@ -296,7 +297,7 @@ class DriveController:
         self._send_rpdos(self._clock())
         if was in ("enabled", "fault", "recovering"):
             end = self._clock() + self.cfg.stop_timeout
-            while self._clock() < end and any(abs(self.profile.feedback_rpm(v)) >= 1.0 for v in self._vel_raw.values()):
+            while self._clock() < end and any(abs(rpm) >= 1.0 for rpm in self._decoder.speeds_rpm()):
                 await asyncio.sleep(0.01)
         errors = []
         for node in self._nodes:
@@ -330,8 +331,7 @@ class DriveController:
     async def _bring_up(self, node: _Node) -> None:
         nid = node.node_id
         node.enabled = False
-        for side in node.layout.sides:
-            self._unwrap[side].last_raw = None  # keep the total: odometry continues across a re-init
+        self._decoder.restart(node.layout.sides)  # keep the total: odometry continues across a re-init
         self._send_nmt(codec.NmtCommand.PRE_OPERATIONAL, nid)
         await self._sdo_read(node, 0x1000, 0, "device type")
         state = await self._read_state(node)
@@ -494,6 +494,9 @@ class DriveController:
     def _on_rx(self, msg: can.Message, t: float) -> None:
         if self._closed:
             return
+        # The receipt time the decoder stamps feedback with; an on_frame recorder stores it so
+        # replay re-decodes the frame with the same stamp.
+        self.last_rx_stamp = t
         if self._on_frame is not None:
             self._on_frame("rx", msg)
         if msg.is_error_frame:
@@ -544,16 +547,11 @@ class DriveController:
         ))
 
     def _on_tpdo(self, node: _Node, tpdo: PdoLayout, data: bytes, t: float) -> None:
-        values = self.profile.decode_tpdo(tpdo, data)
+        values = self._decoder.decode_tpdo(tpdo, data, t)
         if values is None:
             return  # wrong length: not our mapping (yet)
-        self._fb_stamp = t
         for entry, value in values:
-            if entry.field == "velocity":
-                self._vel_raw[entry.side] = value
-            elif entry.field == "position":
-                self._unwrap[entry.side].update(value)
-            elif entry.field == "statusword":
+            if entry.field == "statusword":
                 node.statusword = value
                 state = decode_statusword(value)
                 if node.enabled and is_fault(state):
