@@ -28,6 +28,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "goal": ("tools.monitor.goal_cli", "send a navigation goal X,Y to a robot over Zenoh"),
     "stop": ("tools.monitor.stop_cli", "latched e-stop of a robot over Zenoh (until agv release)"),
     "release": ("tools.monitor.release_cli", "release a robot's latched e-stop over Zenoh"),
+    "replay": ("tools.replay.cli", "re-run decoders and planner on a recorded MCAP log; check every command bit for bit"),
 }
 
 
