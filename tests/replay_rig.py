@@ -99,8 +99,9 @@ def record_run(out_dir: Path, ticks: int = 200, overrides: Sequence[str] = (), p
                commands: Optional[dict[int, tuple[CoreCommand, ...]]] = None, t0: float = 100.0,
                tpdo_period: float = 0.01, noise_std: float = 0.01, seed: int = 3,
                boxes=(BoxObstacle((8.0, 8.0), (1.0, 2.0), 0.0),), start=Pose2D(2.0, 8.0, 0.0),
-               recorder_sets: Sequence[str] = ()) -> RecordedRun:
-    """Run ``ticks`` control ticks and record them to a fresh MCAP file in ``out_dir``."""
+               recorder_sets: Sequence[str] = (), drop_rx: frozenset = frozenset()) -> RecordedRun:
+    """Run ``ticks`` control ticks and record them to a fresh MCAP file in ``out_dir``.
+    ``drop_rx``: /can/rx seqs decoded live but not recorded (a lossy recording)."""
     out_dir = Path(out_dir)
     cfg = load_config(REPO / "config" / "sim.yaml", [
         f"mission.initial_pose=[{start.x}, {start.y}, {start.theta}]", f"recorder.dir={out_dir}",
@@ -151,7 +152,8 @@ def record_run(out_dir: Path, ticks: int = 200, overrides: Sequence[str] = (), p
                 sim_now[0] = t
                 for msg in _tpdo_frames(decoder, state):
                     rx_seq += 1
-                    rec.record_can_frame("rx", msg, t, rx_seq)
+                    if rx_seq not in drop_rx:
+                        rec.record_can_frame("rx", msg, t, rx_seq)
                     decoder.on_frame(msg.arbitration_id, bytes(msg.data), t)
                 next_tpdo += tpdo_period
         sim_now[0] = now

@@ -97,6 +97,7 @@ class Replayer:
         self.decoder = FeedbackDecoder.from_config(cfg.drives)
         self.mount = MountPose.from_config(cfg.lidar)
         self._can_pos = 0
+        self._gap_from: Optional[int] = None  # first seq of a gap in /can/rx not closed yet
         self._scan_cache: tuple[int, Optional[Scan]] = (-1, None)
         self._jobs: dict[int, PlanJob] = {}
         self._logged_jobs = {r.result.plan_job.job_id: (i, r.result.plan_job) for i, r in enumerate(log.ticks)
@@ -136,15 +137,22 @@ class Replayer:
         if ref is None:
             return None
         frames = self.log.can_rx
-        expect = frames[self._can_pos - 1].seq + 1 if self._can_pos else None
+        expect = frames[self._can_pos - 1].seq + 1 if self._can_pos else (frames[0].seq if frames else 0)
         while self._can_pos < len(frames) and frames[self._can_pos].seq <= ref.can_rx_seq:
             fr = frames[self._can_pos]
-            if expect is not None and fr.seq != expect:
-                self._note(k, rec, f"/can/rx frames {expect}..{fr.seq - 1} are missing from the log")
+            if fr.seq != expect:
+                first = expect if self._gap_from is None else self._gap_from
+                self._note(k, rec, f"/can/rx frames {first}..{fr.seq - 1} are missing from the log")
+                self._gap_from = None
             expect = fr.seq + 1
             self.decoder.on_frame(fr.arbitration_id, fr.data, fr.stamp, extended=fr.extended, remote=fr.remote,
                                   error=fr.error)
             self._can_pos += 1
+        if expect <= ref.can_rx_seq and self._gap_from is None:
+            # The gap is still open: name it now, its end when the frames resume.
+            self._gap_from = expect
+            self._note(k, rec, f"/can/rx frames from seq {expect} are missing from the log "
+                               f"(this tick needs frames up to seq {ref.can_rx_seq})")
         logged = ref.odometry
         if self.decoder.frames == 0:
             self._note(k, rec, "odometry: no TPDO frame in the log before this tick; using the logged value")
