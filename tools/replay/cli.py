@@ -114,6 +114,10 @@ def run(args: argparse.Namespace) -> int:
                      f"core's state from before is not in it, so commands cannot match; give the earlier files first")
     bar = _Bar(not args.no_progress)
     result = Replayer(log, cfg, grid, logged_odometry=args.logged_odometry).run(bar)
+    if result.odometry_stamp_only:
+        notes.append(f"in {result.odometry_stamp_only} ticks the odometry re-decoded from /can/rx differs from the "
+                     f"logged one only in its stamp (the recording stamps CAN frames after their receipt): wheel "
+                     f"travel re-decoded, stamps taken from the tick records")
     summary = report.summary(result, [str(p) for p in log.files], args.overrides, log.duration_s, notes)
     if args.plot:
         from tools.replay.plot import plot_replay

@@ -74,6 +74,7 @@ class ReplayResult:
     input_difference_count: int = 0
     stopped: Optional[str] = None  # why the replay ended before the last record
     plans: list[tuple[float, np.ndarray]] = field(default_factory=list)  # (tick time, path) replayed
+    odometry_stamp_only: int = 0  # ticks where only the odometry stamp differed (see Replayer._odometry)
     replans: int = 0
     wall_s: float = 0.0
 
@@ -98,6 +99,7 @@ class Replayer:
         self.mount = MountPose.from_config(cfg.lidar)
         self._can_pos = 0
         self._gap_from: Optional[int] = None  # first seq of a gap in /can/rx not closed yet
+        self.stamp_only = 0  # ticks whose re-decoded odometry differed from the log only in its stamp
         self._scan_cache: tuple[int, Optional[Scan]] = (-1, None)
         self._jobs: dict[int, PlanJob] = {}
         self._logged_jobs = {r.result.plan_job.job_id: (i, r.result.plan_job) for i, r in enumerate(log.ticks)
@@ -159,9 +161,16 @@ class Replayer:
             return logged
         replayed = self.decoder.odometry(self.cfg.drives.wheel_radius)
         if replayed != logged:
-            self._note(k, rec, f"odometry re-decoded from /can/rx up to seq {ref.can_rx_seq} is "
-                               f"(t={replayed.stamp!r}, L={replayed.left_m!r}, R={replayed.right_m!r}) m, "
-                               f"logged (t={logged.stamp!r}, L={logged.left_m!r}, R={logged.right_m!r})")
+            if (replayed.left_m, replayed.right_m) == (logged.left_m, logged.right_m) and self._gap_from is None:
+                # Same wheel travel, another stamp: the recording stamped its /can/rx frames
+                # later than the controller received them. The travel is re-decoded; the
+                # receipt time the controller used is the one in the tick record.
+                self.stamp_only += 1
+                replayed = WheelOdometry(logged.stamp, replayed.left_m, replayed.right_m)
+            else:
+                self._note(k, rec, f"odometry re-decoded from /can/rx up to seq {ref.can_rx_seq} is "
+                                   f"(t={replayed.stamp!r}, L={replayed.left_m!r}, R={replayed.right_m!r}) m, "
+                                   f"logged (t={logged.stamp!r}, L={logged.left_m!r}, R={logged.right_m!r})")
         return logged if self.logged_odometry else replayed
 
     def _deliver(self, k: int, rec: tr.TickRecord) -> None:
@@ -254,4 +263,5 @@ class Replayer:
         res.input_difference_count = self._input_count
         res.plans = self._plans
         res.replans = self._replans
+        res.odometry_stamp_only = self.stamp_only
         return res
