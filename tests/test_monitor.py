@@ -209,3 +209,32 @@ def test_cli_errors_are_one_line_exit_2():
                        (["monitor", "--connect", "nonsense"], "bad endpoint 'nonsense'")):
         res = agv(*argv)
         assert res.returncode == 2 and text in res.stderr and "Traceback" not in res.stderr, res.stderr
+
+
+def test_fleet_alarms_from_state_diagnostics_rejections_and_silence():
+    from tools.monitor.fleet import Fleet
+
+    f = Fleet()
+    f.on_alive("r1", True, 0.0)
+    assert f.robots["r1"].alarms(0.5) == ["no state yet"]
+    health = {"state": "estop", "allowed": False, "reasons": ["estop", "stale_scan"], "estop_latched": True}
+    f.on_state("r1", {"pose": None, "velocity": {"v": 0.0, "omega": 0.0}, "mode": "driving", "health": health,
+                      "planner_status": "tracking"}, 1.0)
+    f.on_diagnostics("r1", {"recorder": {"state": "failed", "error": "recording stopped: disk almost full"},
+                            "drives": {"fault": "drive node 2: no heartbeat for 0.300 s"},
+                            "lidar": {"connected": False}}, 1.0)
+    f.on_rejected("r1", {"command": "goal", "reason": "goal (9.000, 1.000) is outside the map"}, 1.0)
+    r = f.robots["r1"]
+    assert r.pose() is None and r.planner_status() == "tracking"
+    assert r.alarms(1.2) == ["e-stop latched", "stop: stale_scan", "recorder: recording stopped: disk almost full",
+                             "drives: drive node 2: no heartbeat for 0.300 s", "LiDAR not connected",
+                             "goal refused: goal (9.000, 1.000) is outside the map"]
+    assert r.alarms(12.0)[0] == "state stale (11.0 s)"  # and the refusal has aged out
+    assert not any("refused" in a for a in r.alarms(12.0))
+    f.on_alive("r1", False, 13.0)
+    assert r.alarms(13.0)[0] == "offline (liveliness lost)"
+    f.on_state("r1", "not a mapping", 13.1)
+    assert "1 unreadable payload(s)" in r.alarms(13.2)
+    only = Fleet(only="r2")
+    only.on_alive("r1", True, 0.0)
+    assert only.robots == {}

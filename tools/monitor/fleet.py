@@ -74,12 +74,33 @@ class RobotStatus:
             out.append("stop: " + ", ".join(reasons))
         elif h and h.get("allowed") is False and not h.get("estop_latched"):
             out.append("motion not allowed")
+        out.extend(self.device_alarms())
         if self.rejection_at is not None and now - self.rejection_at <= REJECTION_SHOWN_S and self.last_rejection:
             r = self.last_rejection
             out.append(f"{r.get('command', 'command')} refused: {r.get('reason', '?')}")
         if self.bad_payloads:
             out.append(f"{self.bad_payloads} unreadable payload(s)")
         return out
+
+    def device_alarms(self) -> list[str]:
+        """From the newest ``agv/<id>/diagnostics`` (1 Hz): recorder stopped, drive fault,
+        LiDAR link down."""
+        d = self.diagnostics or {}
+        out = []
+        rec = d.get("recorder")
+        if isinstance(rec, dict) and rec.get("state") == "failed":
+            out.append(f"recorder: {rec.get('error') or 'failed'}")
+        drives = d.get("drives")
+        if isinstance(drives, dict) and drives.get("fault"):
+            out.append(f"drives: {drives['fault']}")
+        lidar = d.get("lidar")
+        if isinstance(lidar, dict) and lidar.get("connected") is False:
+            out.append("LiDAR not connected")
+        return out
+
+    def planner_status(self) -> Optional[str]:
+        v = (self.state or {}).get("planner_status")
+        return None if v is None else str(v)
 
     def snapshot(self, now: float) -> dict:
         """A JSON-ready summary (what `agv monitor --json` prints per robot)."""
@@ -93,6 +114,7 @@ class RobotStatus:
             "pose": None if pose is None else {"x": pose[0], "y": pose[1], "theta": pose[2]},
             "velocity": None if vel is None else {"v": vel[0], "omega": vel[1]},
             "mode": None if self.state is None else self.mode(),
+            "planner_status": self.planner_status(),
             "subgoal": (self.state or {}).get("subgoal"),
             "goal": (self.state or {}).get("goal"),
             "health": h.get("state"),

@@ -54,7 +54,8 @@ def log_line(r: RobotStatus, now: float, wall: str = "") -> str:
     if vel is not None:
         parts.append(f"v={vel[0]:.2f} w={vel[1]:.2f}")
     if r.state is not None:
-        parts.append(f"mode={r.mode()} health={r.health().get('state', '-')}")
+        status = r.planner_status()
+        parts.append(f"mode={r.mode()}" + (f"/{status}" if status else "") + f" health={r.health().get('state', '-')}")
     alarms = r.alarms(now)
     parts.append("alarms=" + ("; ".join(alarms) if alarms else "none"))
     return " ".join(p for p in parts if p)
