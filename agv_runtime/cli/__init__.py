@@ -21,14 +21,14 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("tools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
     "lidar-dump": ("drivers.lms111.cli", "connect to a SICK LMS111 (real or mock) and print its scans"),
     "mock-lidar": ("tools.mock_lidar.cli", "run a mock SICK LMS111 TCP server (CoLa A/B) on 127.0.0.1"),
-    "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
-    "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
-    "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
     "monitor": ("tools.monitor.monitor_cli", "live view over Zenoh of the robots: pose, speed, mode, health, alarms"),
     "goal": ("tools.monitor.goal_cli", "send a navigation goal X,Y to a robot over Zenoh"),
     "stop": ("tools.monitor.stop_cli", "latched e-stop of a robot over Zenoh (until agv release)"),
     "release": ("tools.monitor.release_cli", "release a robot's latched e-stop over Zenoh"),
     "replay": ("tools.replay.cli", "re-run decoders and planner on a recorded MCAP log; check every command bit for bit"),
+    "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
+    "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
+    "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
 }
 
 
