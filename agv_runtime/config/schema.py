@@ -16,6 +16,7 @@ from agv_runtime.config.sections.planner import PlannerConfig
 from agv_runtime.config.sections.recorder import RecorderConfig
 from agv_runtime.config.sections.robot import RobotConfig
 from agv_runtime.config.sections.safety import SafetyConfig
+from agv_runtime.config.sections.sim import SimConfig
 from agv_runtime.config.sections.telemetry import TelemetryConfig
 
 
@@ -33,6 +34,7 @@ class Config:
     localization: LocalizationConfig = field(default_factory=LocalizationConfig)
     map: MapConfig = field(default_factory=MapConfig)
     mission: MissionConfig = field(default_factory=MissionConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
     # Folder of the loaded file, for resolving relative paths (not a YAML key).
     base_dir: Path = field(default=Path("."), metadata={"internal": True}, compare=False)
 

@@ -115,3 +115,160 @@ class AStarPursuit:
         if self.follower is None:
             return STOP
         return self.follower(scan, pose, t)
+
+
+# --------------------------------------------------------------------------------------------
+# Baselines inside the runtime: planners that stand in for HybridPlanner in RuntimeCore, so the
+# pose estimator, the safety supervisor, the kinematics and the plan delivery stay identical and
+# only the per-period command differs (bench-nav compares like with like).
+
+
+class _PlanFollower:
+    """Common part of the baseline planners: the HybridPlanner interface RuntimeCore uses
+    (``install_plan``, ``cancel``, ``step(scan, pose, t) -> StepResult``), the same
+    acceleration limit (robot.acc_max, robot.alpha_max per period) and the same goal test
+    (|RG| < planner.local.goal_tolerance on the plan's last point). No replanning: a baseline
+    never raises a ReplanRequest."""
+
+    name = "baseline"
+
+    def __init__(self, cfg):
+        self.cfg = cfg
+        self.period = float(cfg.control.period)
+        self.goal_tolerance = float(cfg.planner.local.goal_tolerance)
+        self.path: np.ndarray | None = None
+        self.plan = None
+        self.plan_id = 0
+        self.reached = False
+        self._pending = None
+        self._cancel = False
+        self._previous = STOP
+
+    def install_plan(self, plan) -> int:
+        self.plan_id += 1
+        self._pending = plan
+        return self.plan_id
+
+    def cancel(self) -> None:
+        self._pending = None
+        self._cancel = True
+
+    def _take_pending(self) -> None:
+        if self._cancel and self._pending is None:
+            self.path, self.plan, self.reached = None, None, False
+        self._cancel = False
+        if self._pending is None:
+            return
+        plan, self._pending = self._pending, None
+        path = np.asarray(plan.path_xy, dtype=np.float64).reshape(-1, 2)
+        goal = np.asarray(plan.key_points_xy, dtype=np.float64)[-1]
+        if path.shape[0] == 0 or not np.array_equal(path[-1], goal):
+            path = np.vstack([path, goal])
+        self.plan, self.path, self.reached = plan, path, False
+        self._on_new_path()
+
+    def _on_new_path(self) -> None:
+        pass
+
+    def _command(self, scan: Scan, pose: Pose2D, t: float) -> tuple[VelocityCommand, str]:
+        raise NotImplementedError
+
+    def step(self, scan: Scan, pose: Pose2D, t: float):
+        from agv_runtime.planning.hybrid import GOAL_REACHED, IDLE, TRACKING, LocalDiagnostics, StepResult
+        from agv_runtime.planning.velocity import limit_acceleration
+
+        self._take_pending()
+        if self.path is None:
+            self._previous = STOP
+            return StepResult(STOP, LocalDiagnostics(t=t, status=IDLE))
+        gx, gy = self.path[-1]
+        dist = math.hypot(gx - pose.x, gy - pose.y)
+        if self.reached or dist < self.goal_tolerance:
+            self.reached = True
+            self._previous = STOP
+            return StepResult(STOP, LocalDiagnostics(t=t, status=GOAL_REACHED, plan_id=self.plan_id,
+                                                     dist_to_goal=dist, subgoal_xy=(float(gx), float(gy))))
+        raw, mode = self._command(scan, pose, t)
+        r = self.cfg.robot
+        cmd = limit_acceleration(raw, self._previous, r.acc_max, r.alpha_max, self.period)
+        self._previous = cmd
+        return StepResult(cmd, LocalDiagnostics(t=t, status=TRACKING, mode=mode, plan_id=self.plan_id,
+                                                dist_to_goal=dist, raw_command=raw))
+
+
+class PursuitPlanner(_PlanFollower):
+    """Baseline 1: the raw safe-A* path (every cell, no key points) followed by pure pursuit
+    (lookahead ``lookahead`` m, robot.v_max, robot.omega_max). It does not look at the scan;
+    the safety supervisor is what stops it in front of an unknown obstacle."""
+
+    name = "astar_pursuit"
+
+    def __init__(self, cfg, lookahead: float = 0.8):
+        super().__init__(cfg)
+        self.params = PursuitParams(lookahead=lookahead, v_max=cfg.robot.v_max, omega_max=cfg.robot.omega_max,
+                                    goal_tolerance=self.goal_tolerance)
+        self.progress = 0
+
+    def _on_new_path(self) -> None:
+        self.progress = 0
+
+    def _command(self, scan, pose, t):
+        cmd, self.progress = pure_pursuit_command(self.path, pose, self.progress, self.params)
+        return cmd, "pursuit"
+
+
+class DwaFollower(_PlanFollower):
+    """Baseline 2: a classic DWA (agv_runtime.planning.dwa, Fox et al. 1997) steering toward a
+    carrot on the same safe-A* path: the first path node ``carrot`` m (straight-line) beyond the
+    nearest node, progress along the path never going back; the path's end near the goal. This
+    is the usual "global path + DWA" arrangement; DWA sees the scan, so it avoids unknown
+    obstacles itself but knows nothing of key points or windows."""
+
+    name = "dwa"
+
+    def __init__(self, cfg, carrot: float = 1.5, search_window: int = 400):
+        super().__init__(cfg)
+        from agv_runtime.planning.dwa import DwaPlanner
+
+        self.dwa = DwaPlanner.from_config(cfg)
+        self.carrot = float(carrot)
+        self.search_window = int(search_window)
+        self.progress = 0
+
+    def _on_new_path(self) -> None:
+        self.progress = 0
+
+    def carrot_point(self, pose: Pose2D) -> np.ndarray:
+        path = self.path
+        hi = min(path.shape[0], self.progress + self.search_window)
+        seg = path[self.progress:hi]
+        self.progress += int(np.argmin(np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)))
+        ahead = path[self.progress:]
+        far = np.nonzero(np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) >= self.carrot)[0]
+        return ahead[far[0]] if far.size else path[-1]
+
+    def _command(self, scan, pose, t):
+        cx, cy = self.carrot_point(pose)
+        c, s = math.cos(pose.theta), math.sin(pose.theta)
+        dx, dy = cx - pose.x, cy - pose.y
+        goal_robot = (c * dx + s * dy, -s * dx + c * dy)
+        return self.dwa.plan(scan, goal_robot, self._previous), "dwa"
+
+
+PLANNERS = ("hybrid", "astar_pursuit", "dwa")
+
+
+def make_core(cfg, grid, planner: str = "hybrid", global_planner=None):
+    """A RuntimeCore whose per-period planner is ``planner``: "hybrid" (the paper's, as on the
+    robot), "astar_pursuit" or "dwa" (the baselines above, swapped in for HybridPlanner so that
+    everything else in the tick is the same code)."""
+    from agv_runtime.runtime.core import RuntimeCore
+
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r} (expected one of {', '.join(PLANNERS)})")
+    core = RuntimeCore(cfg, grid, global_planner)
+    if planner == "astar_pursuit":
+        core.planner = PursuitPlanner(cfg)
+    elif planner == "dwa":
+        core.planner = DwaFollower(cfg)
+    return core

@@ -14,7 +14,13 @@ Format (issue 7; keep it stable, documented in the README)::
     dynamic_obstacles:
       - {type: circle, radius: 0.3, waypoints: [[x, y], ...], speed: 0.5, loop: true, start_time: 0}
     lidar: {frequency: 50, resolution: 0.5, noise_std: 0.01}
+    odometry: {scale_std: 0.0, track_bias: 0.02, noise_std: 0.01, slip_rate: 0.2, slip_length: 0.3, slip_gain: 0.3}
     set: {planner.local.goal_tolerance: 0.2}   # config overrides, as --set
+
+``odometry:`` (wheel slip and encoder noise, issue 8) is shorthand for ``set:`` of the
+``sim.odometry.*`` config keys (see agv_runtime/config/sections/sim.py); ``lidar.frequency``
+and ``lidar.resolution`` also set ``lidar.frequency`` / ``lidar.resolution`` of the runtime's
+config, so the runtime expects the scan rate the simulated sensor has.
 
 Every problem is a :class:`ScenarioError` whose message names the file and the key.
 """
@@ -72,6 +78,16 @@ class Scenario:
     lidar: LidarSettings = LidarSettings()
     overrides: tuple[tuple[str, Any], ...] = ()
     description: str = ""
+    odometry: tuple[tuple[str, float], ...] = ()
+
+    def config_arguments(self) -> list[str]:
+        """Every config override the scenario implies, as ``--set`` strings, in the order they
+        apply: its LiDAR's frequency and resolution, its ``odometry:`` keys (``sim.odometry.*``),
+        then its own ``set:`` (which may override either)."""
+        out = [f"lidar.frequency={json.dumps(self.lidar.frequency)}",
+               f"lidar.resolution={json.dumps(self.lidar.resolution)}"]
+        out += [f"sim.odometry.{k}={json.dumps(v)}" for k, v in self.odometry]
+        return out + self.set_arguments()
 
     @property
     def name(self) -> str:
@@ -87,7 +103,8 @@ class Scenario:
 
 
 TOP_KEYS = ("description", "map", "start", "goal", "goals", "time_limit", "unknown_obstacles",
-            "dynamic_obstacles", "lidar", "set")
+            "dynamic_obstacles", "lidar", "odometry", "set")
+ODOMETRY_KEYS = ("scale_std", "track_bias", "noise_std", "slip_rate", "slip_length", "slip_gain")
 
 
 class _Reader:
@@ -236,6 +253,13 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
             noise_std=r.number(li.get("noise_std", lidar.noise_std), "lidar.noise_std", ge=0.0),
         )
 
+    odometry: list[tuple[str, float]] = []
+    if raw.get("odometry") is not None:
+        od = r.mapping(raw["odometry"], "odometry", ODOMETRY_KEYS)
+        for k in ODOMETRY_KEYS:
+            if k in od:
+                odometry.append((k, r.number(od[k], f"odometry.{k}", ge=None if k == "track_bias" else 0.0)))
+
     overrides: list[tuple[str, Any]] = []
     if raw.get("set") is not None:
         st = raw["set"]
@@ -253,22 +277,24 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
     return Scenario(
         path=path, map_path=map_path, start=Pose2D(sx, sy, sth), goals=goals, time_limit=time_limit,
         boxes=tuple(boxes), circles=tuple(circles), dynamic=tuple(dynamic), lidar=lidar,
-        overrides=tuple(overrides), description=desc,
+        overrides=tuple(overrides), description=desc, odometry=tuple(odometry),
     )
 
 
 def scenario_config(scn: Scenario, config_path: str | Path | None = None, extra_overrides=()):
-    """The runtime Config for ``scn``: ``config_path`` (or defaults) + the scenario's ``set:``
-    + ``extra_overrides`` (``--set`` strings). A bad override is a ScenarioError on ``set.<key>``."""
+    """The runtime Config for ``scn``: ``config_path`` (or defaults) + the scenario's implied
+    keys and ``set:`` (:meth:`Scenario.config_arguments`) + ``extra_overrides`` (``--set``
+    strings). A bad override is a ScenarioError on ``set.<key>`` (or ``odometry.<key>``)."""
     from agv_runtime.config import ConfigError, load_config
 
     try:
-        return load_config(config_path, [*scn.set_arguments(), *extra_overrides])
+        return load_config(config_path, [*scn.config_arguments(), *extra_overrides])
     except ConfigError as exc:
-        own = {k for k, _ in scn.overrides}
+        own = {k for k, _ in scn.overrides} | {f"sim.odometry.{k}" for k, _ in scn.odometry}
         hit = next((k for k in own if exc.key == k or exc.key.startswith(k + ".") or k.startswith(exc.key + ".")), None)
         if hit is not None:
-            raise ScenarioError(scn.path, f"set.{hit}", exc.detail) from None
+            where = f"set.{hit}" if hit in {k for k, _ in scn.overrides} else hit.replace("sim.", "", 1)
+            raise ScenarioError(scn.path, where, exc.detail) from None
         raise
 
 
