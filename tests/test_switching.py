@@ -95,3 +95,19 @@ def test_index_never_decreases_and_stops_at_goal():
     kp = np.array([[1.0, 1.0]])
     r = switch_subgoal(0, kp, np.array([0]), kp, 0.0, 0.0, 0.0, np.full(N, 5.0), AMIN, DEG, 0.5)
     assert r.index == 0
+
+
+def test_step3_waits_while_the_next_key_point_is_not_reachable_in_a_straight_line():
+    # As in the step-3 case above, but the caller's straight-line test says KP2 lies behind a
+    # wall (the robot is not on the KP1 -> KP2 segment): keep KP1, do not head for KP2.
+    asked = []
+
+    def blocked(k):
+        asked.append(k)
+        return False
+
+    dw = np.full(N, 3.05)
+    r = switch_subgoal(1, KP, KPI, PATH, 1.0, 0.0, 0.0, dw, AMIN, DEG, 0.5, blocked)
+    assert (r.index, r.reason) == (1, KEEP) and asked == [2]
+    r = switch_subgoal(1, KP, KPI, PATH, 1.0, 0.0, 0.0, dw, AMIN, DEG, 0.5, lambda k: True)
+    assert (r.index, r.reason) == (2, PATH_NODE)

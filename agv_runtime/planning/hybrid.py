@@ -268,8 +268,10 @@ class HybridPlanner:
                                                        subgoal_xy=(gx, gy), **base))
 
         view = self.local.window(scan, tr.r_win)
+        reachable = self._line_of_sight(tr, pose) if self.local_cfg.switch_line_of_sight else None
         sw = switch_subgoal(tr.index, tr.key_points_xy, tr.key_point_indices, tr.path_xy, pose.x, pose.y,
-                            pose.theta, view.dw, scan.angle_min, scan.angle_increment, self.local_cfg.rg_min)
+                            pose.theta, view.dw, scan.angle_min, scan.angle_increment, self.local_cfg.rg_min,
+                            reachable)
         tr.index = sw.index
         sx, sy = float(tr.key_points_xy[tr.index, 0]), float(tr.key_points_xy[tr.index, 1])
         dist, theta_gr = subgoal_polar(pose.x, pose.y, pose.theta, sx, sy)
@@ -302,6 +304,30 @@ class HybridPlanner:
         return self._finish(cmd, diag)
 
     # ----------------------------------------------------------------- internals
+    def _line_of_sight(self, tr: _Tracking, pose: Pose2D):
+        """``reachable(k)`` for switching step 3: the eq. 5-7 cells between the robot's cell
+        and key point k's cell are all outside the map's C-space (beyond the paper, see
+        :func:`switch_subgoal`). A robot off the map sees nothing as reachable."""
+        from agv_runtime.planning.keypoints import segment_is_safe
+
+        risk = self.global_planner().risk_map.risk
+        g = self.grid
+        ri, rj = g.world_to_cell(np.array([pose.x]), np.array([pose.y]))
+        ri, rj = int(ri[0]), int(rj[0])
+        cells = tr.plan.key_point_cells if hasattr(tr.plan, "key_point_cells") else None
+
+        def reachable(k: int) -> bool:
+            if cells is not None:
+                ki, kj = int(cells[k, 0]), int(cells[k, 1])
+            else:
+                a, b = g.world_to_cell(tr.key_points_xy[k:k + 1, 0], tr.key_points_xy[k:k + 1, 1])
+                ki, kj = int(a[0]), int(b[0])
+            if not (0 <= ri < g.width and 0 <= rj < g.height):
+                return False
+            return bool(segment_is_safe(risk, ri, rj, ki, kj, math.inf))
+
+        return reachable
+
     def _finish(self, cmd: VelocityCommand, diag: LocalDiagnostics) -> StepResult:
         self._previous = cmd
         return StepResult(cmd, diag)

@@ -11,6 +11,7 @@ field of view and ``|RP| < dw`` of the beam nearest that bearing.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -56,6 +57,7 @@ def switch_subgoal(
     angle_min: float,
     angle_increment: float,
     rg_min: float,
+    reachable: Optional[Callable[[int], bool]] = None,
 ) -> SwitchResult:
     """Steps 2-4 of §4 from subgoal ``index`` (step 1, G_t = KP1, is the caller's start value).
 
@@ -63,6 +65,13 @@ def switch_subgoal(
     (**[decision]** the farthest later key point in sight), step 3 (a path node strictly
     between the current key point and the next one in sight -> the next one). The index never
     decreases and stops at the goal (K-1).
+
+    ``reachable(k)`` (beyond the paper, optional): step 3 moves on to KP_k only when it returns
+    True. Step 3 sees a node *between* KP_i and KP_i+1, not KP_i+1 itself; when the robot is
+    not on the KP_i -> KP_i+1 segment (e.g. after a replan that leads back out of a dead end),
+    the straight direction to KP_i+1 can cross a wall, and the local planner would then take
+    the opening nearest that direction: back into the dead end. HybridPlanner passes a
+    straight-line C-space test on the map.
     """
     last = key_points_xy.shape[0] - 1
     reason = KEEP
@@ -84,7 +93,8 @@ def switch_subgoal(
     # Step 3.
     if index < last:
         a, b = int(key_point_indices[index]) + 1, int(key_point_indices[index + 1])
-        if b > a and visible(path_xy[a:b], x, y, theta, dw, angle_min, angle_increment).any():
+        if (b > a and visible(path_xy[a:b], x, y, theta, dw, angle_min, angle_increment).any()
+                and (reachable is None or reachable(index + 1))):
             index += 1
             reason = PATH_NODE
     return SwitchResult(index, reason)

@@ -83,6 +83,11 @@ class LocalPlannerConfig:
     )
     near_field_range: float = spec(1.0, gt=0.0, doc="range (m) of the near-field disk check")
     safety_margin: float = spec(0.05, ge=0.0, doc="extra radius (m) of the disk of clearance_limit and near_field")
+    switch_line_of_sight: bool = spec(
+        True,
+        doc="beyond the paper: switching step 3 (a path node before KP_i+1 in sight) moves on to KP_i+1 only "
+        "when the straight line from the robot to KP_i+1 crosses no C-space cell of the map",
+    )
     replan: ReplanConfig = field(default_factory=ReplanConfig)
 
     def validate(self) -> None:
