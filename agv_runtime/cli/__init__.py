@@ -24,6 +24,8 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
     "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
     "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
+    "sim": ("tools.sim.cli", "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
+    "bench-nav": ("tools.bench.nav", "navigation benchmark: the scenario suite in fast mode, hybrid planner vs two baselines"),
 }
 
 

@@ -230,7 +230,11 @@ class DwaFollower(_PlanFollower):
         super().__init__(cfg)
         from agv_runtime.planning.dwa import DwaPlanner
 
-        self.dwa = DwaPlanner.from_config(cfg)
+        r = cfg.robot
+        # The disk DWA keeps clear of is the safety stop zone's (robot.radius +
+        # safety.lateral_margin + safety.stop_distance), so it never plans into a stop.
+        pad = cfg.safety.lateral_margin + cfg.safety.stop_distance
+        self.dwa = DwaPlanner(r.radius + pad, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period)
         self.carrot = float(carrot)
         self.search_window = int(search_window)
         self.progress = 0
@@ -247,12 +251,26 @@ class DwaFollower(_PlanFollower):
         far = np.nonzero(np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) >= self.carrot)[0]
         return ahead[far[0]] if far.size else path[-1]
 
+    def measured_velocity(self, pose: Pose2D, t: float) -> VelocityCommand:
+        """(v, omega) from the pose estimate's change since the previous step: the dynamic
+        window is centred on what the robot does (a safety stop holds it), not on what was
+        last asked for."""
+        last, self._last = getattr(self, "_last", None), (pose, t)
+        if last is None or t <= last[1]:
+            return STOP
+        p0, dt = last[0], t - last[1]
+        c, s = math.cos(p0.theta), math.sin(p0.theta)
+        v = (c * (pose.x - p0.x) + s * (pose.y - p0.y)) / dt
+        w = math.atan2(math.sin(pose.theta - p0.theta), math.cos(pose.theta - p0.theta)) / dt
+        return VelocityCommand(max(0.0, v), w)
+
     def _command(self, scan, pose, t):
+        current = self.measured_velocity(pose, t)
         cx, cy = self.carrot_point(pose)
         c, s = math.cos(pose.theta), math.sin(pose.theta)
         dx, dy = cx - pose.x, cy - pose.y
         goal_robot = (c * dx + s * dy, -s * dx + c * dy)
-        return self.dwa.plan(scan, goal_robot, self._previous), "dwa"
+        return self.dwa.plan(scan, goal_robot, current), "dwa"
 
 
 PLANNERS = ("hybrid", "astar_pursuit", "dwa")
