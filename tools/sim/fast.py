@@ -255,7 +255,8 @@ class CoreResult(FastResult):
     """:class:`FastResult` plus what the runtime thought: ``estimates`` [x, y, theta] beside the
     true ``poses`` at every tick, ``wheels`` [left, right] (rad/s), the per-tick safety
     ``health`` and planner ``status``, every plan installed (``plans``: (reason, GlobalPlan)),
-    the core's ``events`` as (t, text), and the ``end`` reason."""
+    the core's ``events`` as (t, text), the ``end`` reason, and the stamp of the scan each tick
+    used (``scan_stamps``, s)."""
 
     estimates: np.ndarray = None  # type: ignore[assignment]
     wheels: np.ndarray = None  # type: ignore[assignment]
@@ -264,6 +265,7 @@ class CoreResult(FastResult):
     plans: list = field(default_factory=list)
     events: list = field(default_factory=list)
     end: str = ""
+    scan_stamps: np.ndarray = None  # type: ignore[assignment]
 
 
 def pose_error_stats(truth: np.ndarray, estimate: np.ndarray) -> dict:
@@ -325,6 +327,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     goal_idx = 0
     awaiting = True
     times, poses, ests, cmds, wheels, tick_ms, health, status = [], [], [], [], [], [], [], []
+    stamps = []
     plans, events, goal_times = [], [], []
     replans = stop_events = 0
     had_reason = False
@@ -374,6 +377,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         pose = st.pose
         est = out.pose.pose if out.pose is not None else pose
         times.append(t)
+        stamps.append(scan.stamp)
         poses.append((pose.x, pose.y, pose.theta))
         ests.append((est.x, est.y, est.theta))
         cmds.append((out.command.v, out.command.omega))
@@ -445,7 +449,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         commands=np.asarray(cmds, dtype=np.float64).reshape(-1, 2), track=np.vstack(plant.track),
         goal_times=goal_times, contact=contact, estimates=E,
         wheels=np.asarray(wheels, dtype=np.float64).reshape(-1, 2), health=health, status=status,
-        plans=plans, events=events, end=end,
+        plans=plans, events=events, end=end, scan_stamps=np.asarray(stamps, dtype=np.float64),
     )
 
 
