@@ -150,8 +150,9 @@ def run_cli(*argv):
 
 
 def test_cli_sim_fast_json_contract(tmp_path):
-    rc, out, _ = run_cli("sim", "--fast", "--json", "--scenario", "paper_kp_on", "--plot", str(tmp_path / "r.png"))
-    assert rc == 0
+    # No --scenario: the built-in demo (warehouse, pallet in the aisle, a person crossing).
+    rc, out, err = run_cli("sim", "--fast", "--json", "--plot", str(tmp_path / "r.png"))
+    assert rc == 0 and err == ""  # --json: nothing but the object
     summary = json.loads(out)
     assert list(summary) == ["reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
                              "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
