@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from agv_runtime.planning.astar import astar, astar_core, astar_reference
+from agv_runtime.planning.astar import _Workspace, _grown_f8, _grown_i8, _search, _trace_path, astar, astar_core, astar_reference
 
 
 def _oracle_cost(risk: np.ndarray, start, goal) -> float:
@@ -112,5 +112,35 @@ def test_neighbour_order_and_tie_break_are_deterministic():
 
 
 def test_compiled_core_releases_the_gil_and_is_compiled_eagerly():
-    assert astar_core.targetoptions.get("nogil") is True
-    assert len(astar_core.signatures) == 1  # compiled at import, not on the first (threaded) call
+    for fn in (_search, _trace_path, _grown_f8, _grown_i8):
+        assert fn.targetoptions.get("nogil") is True
+        assert len(fn.signatures) == 1  # compiled at import, not on the first (threaded) call
+
+
+@settings(max_examples=60, deadline=None)
+@given(grids(), st.sampled_from([1.0, 40.0, 300.0]))
+def test_search_resumes_after_growing_its_queues_and_stays_optimal(case, scale):
+    # Capacities of 1-4 entries force the search to return and resume after every few pushes;
+    # large risks (scale 300: F jumps far beyond the bucket ring) go through the overflow heap.
+    risk, start, goal = case
+    risk = risk * scale
+    ws = _Workspace(heap_cap=1, pool_cap=4, overflow_cap=1)
+    path, cost, _ = astar_core(np.ascontiguousarray(risk), start[0], start[1], goal[0], goal[1], 0,
+                               workspace=ws)
+    best = _oracle_cost(risk, start, goal)
+    if not np.isfinite(best):
+        assert path.shape[0] == 0 and cost == np.inf
+        return
+    _check_path(path, risk, start, goal)
+    assert cost == pytest.approx(best, rel=1e-12, abs=1e-12)
+
+
+def test_large_grid_matches_the_heapq_reference():
+    rng = np.random.default_rng(5)
+    risk = rng.random((300, 300)) * rng.choice([0.0, 1.0, 50.0], size=(300, 300))
+    risk[rng.random((300, 300)) < 0.2] = np.inf
+    risk[0, 0] = risk[299, 299] = 0.0
+    fast = astar(risk, (0, 0), (299, 299))
+    ref = astar_reference(risk, (0, 0), (299, 299))
+    assert fast.found == ref.found
+    assert fast.cost == pytest.approx(ref.cost, rel=1e-12)
