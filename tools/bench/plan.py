@@ -7,10 +7,17 @@ Cases (each in its own subprocess, so peak memory is per case):
   (0, 0) -> (1999, 1999), the compiled A* alone;
 - the plain heapq A* on the same 1000² warehouse risk map, in the same subprocess as the
   compiled one, with the costs cross-checked;
-- GIL stalls: an asyncio loop ticking every 10 ms while plans run in a worker thread
-  (``run_in_executor``): the worst tick lateness, against the loop alone and against a control
-  (the same A* compiled without ``nogil``, which must stall the loop for about its run time).
-  On a loaded 2-core machine the residual lateness is CPU contention, not the GIL.
+- GIL stalls, two probes, each run alone (baseline), beside a pure compiled ``nogil`` busy loop
+  (CPU-contention control: no GIL held, one core busy) and beside the planner jobs, in a worker
+  thread:
+  * a tight Python ticker thread (``time.sleep(0.5 ms)`` per tick): its longest gap beyond the
+    sleep is the longest time it could not get the GIL (or a CPU). ``excess_over_cpu_ms`` = the
+    job's worst gap minus the busy-loop control's worst gap, i.e. what the planner's own GIL holds
+    add beyond machine contention;
+  * an asyncio loop ticking every 10 ms with the plans in ``run_in_executor`` (the runtime's
+    pattern): worst lateness, and its excess over the loop alone.
+  A GIL-holding control (the same search compiled without ``nogil``) must show a stall of about
+  its run time, which proves the probes see a GIL holder.
 
 Peak memory is the growth of the process's peak RSS over the phase (``/proc/self/clear_refs``
 resets the peak before each phase; VmHWM is read after it). Times are medians of ``--repeats``
@@ -185,10 +192,12 @@ def _run_case(case: str, repeats: int) -> dict:
 
 
 def _gil_case(n: int, repeats: int) -> dict:
-    """Worst lateness of a 10 ms asyncio ticker while plans run in a worker thread."""
+    """Worst GIL/CPU stalls of a Python ticker thread and an asyncio loop while plans run."""
     import asyncio
+    import threading
 
     import numpy as np
+    from numba import njit
 
     from agv_runtime.planning import astar as astar_mod
 
@@ -196,20 +205,65 @@ def _gil_case(n: int, repeats: int) -> dict:
     planner = GlobalPlanner(grid, 0.25, cfg)
     obstacles = np.array([[x, 20.0] for x in np.arange(40.0, 60.0, 0.05)])  # a fresh wall for the replan
     risk = np.random.default_rng(1).random((n, n))
-    from numba import njit
+    plan = planner.plan(start, goal)
+    s = tuple(int(v) for v in plan.path_cells[0])
+    g = tuple(int(v) for v in plan.path_cells[-1])
+    wh_risk = planner.risk_map.risk
 
-    # Control: the same A* compiled without nogil. It must show a stall of about its run time,
-    # which proves the ticker can see a GIL holder.
-    holding = njit(astar_mod.astar_core.py_func)
-    s = tuple(int(v) for v in planner.plan(start, goal).path_cells[0])
-    g = tuple(int(v) for v in planner.plan(start, goal).path_cells[-1])
-    holding(planner.risk_map.risk, s[0], s[1], g[0], g[1], 0)  # compile before measuring
+    # GIL-holding control: the same search compiled without nogil.
+    holding_search = njit(astar_mod._search.py_func)
+    astar_mod.astar_core(wh_risk, s[0], s[1], g[0], g[1], 0, search=holding_search)  # compile now
+
+    @njit(nogil=True)
+    def spin(iters):  # CPU-contention control: pure compiled work, never holds the GIL
+        x = 0.0
+        for i in range(iters):
+            x += np.sqrt(i + x * 1e-9)
+        return x
+
+    spin(10)
+    t0 = time.perf_counter()
+    spin(20_000_000)
+    iters = int(20_000_000 * 1.0 / max(1e-3, time.perf_counter() - t0))  # about 1 s a run, as long as the slowest job
+
     jobs = {
-        "control_astar_holding_gil": lambda: holding(planner.risk_map.risk, s[0], s[1], g[0], g[1], 0),
+        "cpu_control_nogil_busy_loop": lambda: spin(iters),
+        "control_astar_holding_gil": lambda: astar_mod.astar_core(wh_risk, s[0], s[1], g[0], g[1], 0,
+                                                                  search=holding_search),
         "plan_warehouse": lambda: planner.plan(start, goal),
         "replan_extra_obstacles": lambda: planner.plan(start, goal, extra_obstacles_xy=obstacles),
         "astar_random_risk": lambda: astar_mod.astar(risk, (0, 0), (n - 1, n - 1)),
     }
+
+    def thread_probe(job) -> dict:
+        sleep_s = 0.0005
+        gaps: list[float] = []
+        stop = threading.Event()
+
+        def tick():
+            last = time.perf_counter()
+            while not stop.is_set():
+                time.sleep(sleep_s)
+                now = time.perf_counter()
+                gaps.append((now - last - sleep_s) * 1e3)
+                last = now
+
+        ticker = threading.Thread(target=tick, daemon=True)
+        ticker.start()
+        time.sleep(0.05)
+        del gaps[:]
+        t0 = time.perf_counter()
+        if job is None:
+            time.sleep(0.3 * repeats)
+        else:
+            worker = threading.Thread(target=lambda: [job() for _ in range(repeats)])
+            worker.start()
+            worker.join()
+        busy = (time.perf_counter() - t0) * 1e3
+        stop.set()
+        ticker.join()
+        return {"max_gap_ms": max(gaps), "p99_gap_ms": float(np.percentile(gaps, 99)), "ticks": len(gaps),
+                "busy_ms": busy}
 
     async def ticker(stop: asyncio.Event, late: list[float]) -> None:
         period = 0.010
@@ -230,7 +284,7 @@ def _gil_case(n: int, repeats: int) -> dict:
         t0 = time.perf_counter()
         for _ in range(repeats):
             if job is None:
-                await asyncio.sleep(0.2)
+                await asyncio.sleep(0.3)
             else:
                 await loop.run_in_executor(None, job)
         busy = (time.perf_counter() - t0) * 1e3
@@ -239,13 +293,23 @@ def _gil_case(n: int, repeats: int) -> dict:
         return {"max_late_ms": max(late), "p99_late_ms": float(np.percentile(late, 99)), "ticks": len(late),
                 "busy_ms": busy}
 
-    async def main() -> dict:
-        out = {"idle_loop": await measure(None)}
+    async def asyncio_main() -> dict:
+        out = {"idle": await measure(None)}
         for name, job in jobs.items():
             out[name] = await measure(job)
         return out
 
-    return asyncio.run(main())
+    thread = {"idle": thread_probe(None)}
+    for name, job in jobs.items():
+        thread[name] = thread_probe(job)
+    cpu = thread["cpu_control_nogil_busy_loop"]["max_gap_ms"]
+    for name, r in thread.items():
+        r["excess_over_cpu_ms"] = r["max_gap_ms"] - cpu
+    loop_out = asyncio.run(asyncio_main())
+    idle = loop_out["idle"]["max_late_ms"]
+    for name, r in loop_out.items():
+        r["excess_over_idle_ms"] = r["max_late_ms"] - idle
+    return {"thread_ticker": thread, "asyncio_loop": loop_out}
 
 
 if __name__ == "__main__":
