@@ -28,6 +28,8 @@ from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
 from agv_runtime.recorder import messages as msgs
 from agv_runtime.recorder.schemas import schema_bytes, schema_json
+from agv_runtime.runtime import tick_record
+from agv_runtime.runtime.core import GoalRequest
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
 
 FOXGLOVE_DIR = Path(__file__).resolve().parents[1] / "agv_runtime" / "recorder" / "schemas" / "foxglove"
@@ -87,9 +89,14 @@ def scan_at(stamp: float) -> Scan:
 
 def record_everything(rec: McapRecorder, t: float) -> None:
     rec.set_map(small_map(), t)
-    rec.record_lidar_telegram(b"\x02sSN LMDscandata 1 ...\x03", t)
-    rec.record_can_frame("rx", can.Message(arbitration_id=0x181, data=bytes([1, 2, 3, 4]), is_extended_id=False), t)
+    rec.record_lidar_telegram(b"\x02sSN LMDscandata 1 ...\x03", t, seq=0)
+    rec.record_can_frame("rx", can.Message(arbitration_id=0x181, data=bytes([1, 2, 3, 4]), is_extended_id=False), t, seq=0)
     rec.record_can_frame("tx", can.Message(arbitration_id=0x201, data=bytes(8), is_extended_id=False), t)
+    rec.record_tick(tick_record.encode(tick_record.TickRecord(
+        tick=0, now=t, scan=tick_record.ScanRef(0, t - 0.003, t), odometry=None, drive_fault=False,
+        lidar_connected=True, overrun_streak=0, commands=(GoalRequest(1.0, 2.0, "zenoh"),), delivered=(),
+        result=tick_record.TickResult((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), "stopped", False, ("no_odometry",),
+                                      "planning", None, ()))), t)
     rec.record_scan(scan_at(t))
     rec.record_pose(Pose2D(1.5, -0.5, 0.7), t)
     rec.record_plan(np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0]]), np.array([[0.0, 0.0], [2.0, 1.0]]), t)
@@ -261,7 +268,7 @@ def test_recover_a_complete_file_keeps_everything(tmp_path: Path):
     rec.close()
     out = tmp_path / "copy.mcap"
     report = recover(rec.files[0], out)
-    assert report.complete and report.messages == 14 and report.metadata == 1
+    assert report.complete and report.messages == 15 and report.metadata == 1
     assert [m.data for _, _, m in read_all(out)[1]] == [m.data for _, _, m in read_all(rec.files[0])[1]]
 
 

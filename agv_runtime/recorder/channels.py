@@ -31,6 +31,10 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec("/planner/diagnostics", "agv.PlannerDiagnostics", "hybrid planner diagnostics per tick"),
     ChannelSpec("/health", "agv.Health", "safety verdict and runtime health per tick"),
     ChannelSpec("/log", "foxglove.Log", "log lines"),
+    ChannelSpec("/runtime/tick", "agv.RuntimeTick", "everything each tick used and produced (replay input; never dropped)"),
 )
+
+# Replay needs these complete: the recorder keeps a reserve of queue room for them.
+ESSENTIAL_TOPICS: frozenset[str] = frozenset({"/runtime/tick", "/lidar/telegram", "/can/rx"})
 
 TOPICS: frozenset[str] = frozenset(c.topic for c in CHANNELS)

@@ -169,15 +169,18 @@ def log_line(level: int, message: str, t_ns: int, name: str = "agv", file: str =
             "file": str(file), "line": max(0, int(line))}
 
 
-def lidar_telegram(raw: bytes, stamp: float, t_ns: int, dialect: str = "cola-a") -> dict:
-    """agv.LidarTelegram: the bytes as received."""
-    return {"timestamp": time_of(t_ns), "stamp": float(stamp), "dialect": dialect, "data": _b64(raw)}
+def lidar_telegram(raw: bytes, stamp: float, t_ns: int, dialect: str = "cola-a", seq: Optional[int] = None) -> dict:
+    """agv.LidarTelegram: the bytes as received; ``seq`` numbers the telegrams (replay)."""
+    out = {"timestamp": time_of(t_ns), "stamp": float(stamp), "dialect": dialect, "data": _b64(raw)}
+    if seq is not None:
+        out["seq"] = int(seq)
+    return out
 
 
-def can_frame(direction: str, msg: Any, stamp: float, t_ns: int) -> dict:
-    """agv.CanFrame from a ``can.Message`` (duck-typed)."""
+def can_frame(direction: str, msg: Any, stamp: float, t_ns: int, seq: Optional[int] = None) -> dict:
+    """agv.CanFrame from a ``can.Message`` (duck-typed); ``seq`` numbers the frames per channel."""
     data = bytes(msg.data or b"")
-    return {
+    out = {
         "timestamp": time_of(t_ns),
         "stamp": float(stamp),
         "direction": direction,
@@ -189,6 +192,9 @@ def can_frame(direction: str, msg: Any, stamp: float, t_ns: int) -> dict:
         "dlc": int(getattr(msg, "dlc", len(data))),
         "data": _b64(data),
     }
+    if seq is not None:
+        out["seq"] = int(seq)
+    return out
 
 
 def velocity_command(cmd: VelocityCommand, stamp: float, t_ns: int, planner_cmd: Optional[VelocityCommand] = None,
@@ -241,6 +247,13 @@ def health(decision: Any, stamp: float, t_ns: int, extra: Optional[Mapping[str, 
         "estop_latched": bool(decision.estop_latched),
     })
     return body
+
+
+def runtime_tick(body: Mapping[str, Any], t_ns: int) -> dict:
+    """agv.RuntimeTick: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`."""
+    out = {"timestamp": time_of(t_ns)}
+    out.update(body)
+    return out
 
 
 def to_jsonable(value: Any) -> Any:

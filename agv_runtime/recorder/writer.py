@@ -1,7 +1,10 @@
 """MCAP recorder: a writer thread behind a bounded queue, small chunks, rotation, fail-safe.
 
 The control loop calls ``record_*`` methods; each only puts a small tuple on a bounded queue
-(never blocks; when full the message is dropped and counted). The writer thread turns values
+(never blocks; when full the message is dropped and counted per topic). The replay inputs
+(:data:`~agv_runtime.recorder.channels.ESSENTIAL_TOPICS`: ``/runtime/tick``, raw telegrams and
+received CAN frames) may use ``recorder.essential_reserve`` more entries beyond
+``recorder.queue_size``, so a burst of other messages never costs replay its inputs. The writer thread turns values
 into JSON (:mod:`agv_runtime.recorder.messages`), writes MCAP with the ``mcap`` library and:
 
 * closes a chunk once it holds ``chunk_size`` bytes or its first message is ``chunk_max_age``
@@ -35,7 +38,7 @@ from mcap.writer import CompressionType, Writer
 from agv_runtime import __version__
 from agv_runtime.config.sections.recorder import RecorderConfig
 from agv_runtime.recorder import messages as msgs
-from agv_runtime.recorder.channels import CHANNELS
+from agv_runtime.recorder.channels import CHANNELS, ESSENTIAL_TOPICS
 from agv_runtime.recorder.schemas import schema_bytes
 
 _log = logging.getLogger(__name__)
@@ -63,11 +66,14 @@ class RecorderStatus:
     encode_errors: int
     bytes_written: int
     error: Optional[str]
+    dropped_by_topic: tuple[tuple[str, int], ...] = ()
+    queued: int = 0
 
     def as_dict(self) -> dict:
         return {"state": self.state.value, "file": self.file, "files": self.files, "messages": self.messages,
                 "dropped": self.dropped, "encode_errors": self.encode_errors,
-                "bytes_written": self.bytes_written, "error": self.error}
+                "bytes_written": self.bytes_written, "error": self.error,
+                "dropped_by_topic": dict(self.dropped_by_topic), "queued": self.queued}
 
 
 def _default_disk_free(path: Path) -> int:
@@ -106,7 +112,12 @@ class McapRecorder:
         self._opener = opener or (lambda p: open(p, "xb"))
         self._disk_free = disk_free
         self._metadata = dict(metadata or {})
-        self._queue: queue.Queue = queue.Queue(maxsize=cfg.queue_size)
+        # Unbounded container, bounded by _put: queue_size for everything, plus
+        # essential_reserve for the replay inputs.
+        self._queue: queue.Queue = queue.Queue()
+        self._limit = int(cfg.queue_size)
+        self._essential_limit = int(cfg.queue_size) + int(getattr(cfg, "essential_reserve", 0))
+        self.dropped_by_topic: dict[str, int] = {}
         self._thread: Optional[threading.Thread] = None
         self._state = RecorderState.DISABLED if not cfg.enabled else RecorderState.IDLE
         self._accepting = False
@@ -160,7 +171,8 @@ class McapRecorder:
     def status(self) -> RecorderStatus:
         current = str(self.files[-1]) if self.files else None
         return RecorderStatus(self._state, current, len(self.files), self.messages, self.dropped,
-                              self.encode_errors, self._bytes_done, self._error)
+                              self.encode_errors, self._bytes_done, self._error,
+                              tuple(sorted(self.dropped_by_topic.items())), self._queue.qsize())
 
     @property
     def recording(self) -> bool:
@@ -171,22 +183,34 @@ class McapRecorder:
         if not self._accepting:
             return False
         try:
+            limit = self._essential_limit if topic in ESSENTIAL_TOPICS else self._limit
+            if self._queue.qsize() >= limit:
+                self._drop(topic)
+                return False
             self._queue.put_nowait((topic, stamp, builder, args))
             return True
-        except queue.Full:
-            self.dropped += 1
-            return False
         except Exception:  # never into the loop
-            self.dropped += 1
+            self._drop(topic)
             return False
 
-    def record_lidar_telegram(self, raw: bytes, stamp: float, dialect: str = "cola-a") -> bool:
-        return self._put("/lidar/telegram", stamp, _lidar, bytes(raw), stamp, dialect)
+    def _drop(self, topic: str) -> None:
+        self.dropped += 1
+        self.dropped_by_topic[topic] = self.dropped_by_topic.get(topic, 0) + 1
 
-    def record_can_frame(self, direction: str, msg: Any, stamp: float) -> bool:
-        """``direction`` "rx" (from the bus) or "tx" (sent); ``msg`` a ``can.Message``."""
+    def record_lidar_telegram(self, raw: bytes, stamp: float, dialect: str = "cola-a",
+                              seq: Optional[int] = None) -> bool:
+        """A raw telegram; ``seq`` is its number in the stream (``/runtime/tick`` refers to it)."""
+        return self._put("/lidar/telegram", stamp, _lidar, bytes(raw), stamp, dialect, seq)
+
+    def record_can_frame(self, direction: str, msg: Any, stamp: float, seq: Optional[int] = None) -> bool:
+        """``direction`` "rx" (from the bus) or "tx" (sent); ``msg`` a ``can.Message``; ``seq``
+        its number on that channel."""
         topic = "/can/rx" if direction == "rx" else "/can/tx"
-        return self._put(topic, stamp, _can, direction, msg, stamp)
+        return self._put(topic, stamp, _can, direction, msg, stamp, seq)
+
+    def record_tick(self, body: dict, stamp: float) -> bool:
+        """``/runtime/tick``: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`."""
+        return self._put("/runtime/tick", stamp, _tick, body)
 
     def record_scan(self, scan: Any) -> bool:
         return self._put("/scan", scan.stamp, _scan, scan)
@@ -403,12 +427,16 @@ class McapRecorder:
 
 
 # Builders bound at enqueue time; each takes t_ns first (see McapRecorder._write).
-def _lidar(t_ns, raw, stamp, dialect):
-    return msgs.lidar_telegram(raw, stamp, t_ns, dialect)
+def _lidar(t_ns, raw, stamp, dialect, seq):
+    return msgs.lidar_telegram(raw, stamp, t_ns, dialect, seq)
 
 
-def _can(t_ns, direction, msg, stamp):
-    return msgs.can_frame(direction, msg, stamp, t_ns)
+def _can(t_ns, direction, msg, stamp, seq):
+    return msgs.can_frame(direction, msg, stamp, t_ns, seq)
+
+
+def _tick(t_ns, body):
+    return msgs.runtime_tick(body, t_ns)
 
 
 def _scan(t_ns, scan):

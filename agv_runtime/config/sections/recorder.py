@@ -28,6 +28,10 @@ class RecorderConfig:
         100 * 1024 * 1024, ge=0, doc="stop recording (with an alarm) when the disk has less free space"
     )
     queue_size: int = spec(4096, ge=16, doc="messages buffered for the writer thread; beyond it they are dropped")
+    essential_reserve: int = spec(
+        16384, ge=0,
+        doc="extra queue room only /runtime/tick, /lidar/telegram and /can/rx may use, so replay inputs are not dropped",
+    )
     fsync: bool = spec(True, doc="fsync after each chunk (survives power loss, not just a crash)")
 
     def validate(self) -> None:
