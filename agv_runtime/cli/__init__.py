@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "log-recover": ("agv_runtime.cli.log_recover", "rebuild a valid MCAP file from a truncated one"),
     "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
     "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
+    "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
 }
 
 

@@ -10,6 +10,7 @@ from agv_runtime.telemetry.commands import (
     CommandRejected,
     GoalCommand,
     GoalValidator,
+    InitialPoseCommand,
     ReleaseCommand,
     StopCommand,
     map_goal_validator,
@@ -18,5 +19,5 @@ from agv_runtime.telemetry.commands import (
 from agv_runtime.telemetry.session import Telemetry, TelemetryError
 from agv_runtime.telemetry.session_config import session_config
 
-__all__ = ["Command", "CommandRejected", "GoalCommand", "GoalValidator", "ReleaseCommand", "StopCommand",
+__all__ = ["Command", "CommandRejected", "GoalCommand", "GoalValidator", "InitialPoseCommand", "ReleaseCommand", "StopCommand",
            "Telemetry", "TelemetryError", "map_goal_validator", "parse_goal", "session_config"]

@@ -45,7 +45,18 @@ class ReleaseCommand:
     received_at: float
 
 
-Command = Union[GoalCommand, StopCommand, ReleaseCommand]
+@dataclass(frozen=True)
+class InitialPoseCommand:
+    """``cmd/initial_pose``: x, y (m), theta (rad), map frame; ``rough`` None = config default."""
+
+    x: float
+    y: float
+    theta: float
+    rough: Optional[bool]
+    received_at: float
+
+
+Command = Union[GoalCommand, StopCommand, ReleaseCommand, InitialPoseCommand]
 
 
 def _reject_constant(name: str):

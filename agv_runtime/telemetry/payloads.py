@@ -31,9 +31,11 @@ def health_fields(decision: Any) -> dict:
 def state_payload(robot_id: str, stamp: float, time_s: float, pose: Pose2D, velocity: VelocityCommand, mode: str,
                   health: Mapping[str, Any], subgoal: Optional[int] = None,
                   goal: Optional[tuple[float, float, Optional[float]]] = None,
-                  confidence: Optional[float] = None) -> dict:
-    """`agv/<id>/state`, every tick. ``velocity`` is the command sent to the wheels."""
-    return {
+                  confidence: Optional[float] = None, extra: Optional[Mapping[str, Any]] = None) -> dict:
+    """`agv/<id>/state`, every tick. ``velocity`` is the command sent to the wheels; ``extra``
+    fields (made JSON-safe) are added after the fixed ones (the runtime adds planner status,
+    measured velocity and loop timing)."""
+    out = {
         "robot_id": robot_id,
         "stamp": float(stamp),
         "time": float(time_s),
@@ -45,6 +47,9 @@ def state_payload(robot_id: str, stamp: float, time_s: float, pose: Pose2D, velo
         "health": dict(health),
         "confidence": _num(confidence),
     }
+    if extra:
+        out.update(to_jsonable(dict(extra)))
+    return out
 
 
 def scan_payload(robot_id: str, scan: Scan, beam_step: int = 1) -> dict:

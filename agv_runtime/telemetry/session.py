@@ -10,6 +10,7 @@ Keys (``<id>`` = ``telemetry.robot_id``; payloads: :mod:`agv_runtime.telemetry.p
 ``agv/<id>/alive``              liveliness token while the session is open
 ``agv/<id>/info``               queryable: version, config summary, map id
 ``agv/<id>/cmd/goal|stop|release``  subscribed; accepted only if ``accept_commands``
+``agv/<id>/cmd/initial_pose``   subscribed when an ``initial_pose_parser`` is given (same rule)
 ``agv/<id>/cmd/accepted|rejected``  published: each command's outcome, with the reason
 ==============================  ==========================================================
 
@@ -45,6 +46,7 @@ from agv_runtime.telemetry.commands import (
     CommandRejected,
     GoalCommand,
     GoalValidator,
+    InitialPoseCommand,
     ReleaseCommand,
     StopCommand,
     parse_goal,
@@ -79,12 +81,15 @@ class Telemetry:
         info: Optional[InfoSource] = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        initial_pose_parser: Optional[Callable[[bytes], Any]] = None,
     ):
         self.cfg = cfg
         self.robot_id = cfg.robot_id
         self.prefix = f"agv/{cfg.robot_id}"
         self._base_dir = Path(base_dir)
         self._validator = goal_validator
+        # payload -> object with .pose (Pose2D) and .rough (bool|None); raises ValueError(reason).
+        self._pose_parser = initial_pose_parser
         self._info = info if info is not None else {}
         self._clock = clock
         self._wall = wall_clock
@@ -136,7 +141,8 @@ class Telemetry:
                                                        congestion_control=zenoh.CongestionControl.DROP)
             self._entities.append(s.liveliness().declare_token(f"{self.prefix}/alive"))
             self._entities.append(s.declare_queryable(f"{self.prefix}/info", self._on_info))
-            for name in ("goal", "stop", "release"):
+            names = ("goal", "stop", "release") + (("initial_pose",) if self._pose_parser is not None else ())
+            for name in names:
                 self._entities.append(s.declare_subscriber(f"{self.prefix}/cmd/{name}", self._make_cmd_cb(name)))
         except Exception as exc:
             self.close()
@@ -259,6 +265,14 @@ class Telemetry:
                 cmd = GoalCommand(x, y, theta, now)
             elif name == "stop":
                 cmd = StopCommand(now, parse_stop(data))
+            elif name == "initial_pose":
+                assert self._pose_parser is not None
+                try:
+                    parsed = self._pose_parser(data)
+                except ValueError as exc:
+                    raise CommandRejected(str(exc)) from None
+                p = parsed.pose
+                cmd = InitialPoseCommand(float(p.x), float(p.y), float(p.theta), parsed.rough, now)
             else:
                 cmd = ReleaseCommand(now)
             loop, queue = self._loop, self.commands
@@ -283,6 +297,8 @@ class Telemetry:
                                 "time": self._wall()}
         if isinstance(cmd, GoalCommand):
             body["goal"] = {"x": cmd.x, "y": cmd.y, "theta": cmd.theta}
+        elif isinstance(cmd, InitialPoseCommand):
+            body["pose"] = {"x": cmd.x, "y": cmd.y, "theta": cmd.theta, "rough": cmd.rough}
         self._put("cmd/accepted", body)
 
     def _reject(self, name: str, reason: str, data: bytes, now: float) -> None:

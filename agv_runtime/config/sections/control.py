@@ -4,9 +4,21 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from agv_runtime.config.loader import spec
+from agv_runtime.config.loader import ConfigError, spec
 
 
 @dataclass(frozen=True)
 class ControlConfig:
     period: float = spec(0.05, gt=0.0, le=1.0, doc="control period T (s); paper sim 0.05, real AGV 0.08")
+    phase_lock: bool = spec(
+        False, doc="nudge the tick grid so each tick runs phase_lag after a scan arrives (needs period = k x scan period)"
+    )
+    phase_lag: float = spec(0.002, ge=0.0, doc="phase lock: tick this long after the scan's arrival (s)")
+    device_retry: float = spec(2.0, gt=0.0, le=60.0, doc="seconds between attempts to bring the drives up at start")
+    stop_timeout: float = spec(
+        1.5, gt=0.0, le=10.0, doc="SIGTERM/SIGINT: time allowed for wheels zero+disabled, LiDAR stop, MCAP finish (s)"
+    )
+
+    def validate(self) -> None:
+        if self.phase_lag >= self.period:
+            raise ConfigError("phase_lag", f"must be below control.period ({self.period:g} s)")
