@@ -233,8 +233,11 @@ class RuntimeApp:
         if cfg.recorder.enabled:
             self.recorder.set_map(self.grid, self.clock())
             self._log_handler = RecorderLogHandler(self.recorder, self.clock)
-            logging.getLogger("agv").addHandler(self._log_handler)
-            logging.getLogger("drivers").addHandler(self._log_handler)
+            for name in ("agv", "drivers"):
+                lg = logging.getLogger(name)
+                lg.addHandler(self._log_handler)
+                if lg.level == logging.NOTSET:  # /log gets INFO lines even without a CLI log setup
+                    lg.setLevel(logging.INFO)
         if cfg.telemetry.enabled:
             self._open_telemetry(loop)
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="agv-plan")
