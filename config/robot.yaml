@@ -5,6 +5,9 @@ robot:
   omega_max: 1.0
 control:
   period: 0.08
+  # 0.08 s = 4 scan periods at 50 Hz: each tick runs 2 ms after a scan arrives.
+  phase_lock: true
+  phase_lag: 0.002
 lidar:
   host: 192.168.0.1
   port: 2111
@@ -19,6 +22,11 @@ telemetry:
   robot_id: agv1
   # Zenoh stays on 127.0.0.1 until a session config is chosen: see config/zenoh/ (robot-lan.json5,
   # mtls-acl.json5) and set telemetry.zenoh.config_file.
+map:
+  # the floor map the robot navigates on (map_server YAML; relative to this file)
+  file: /etc/agv/maps/floor.yaml
+mission:
+  initial_pose: [0.0, 0.0, 0.0]
 recorder:
   # systemd's StateDirectory=agv (config/systemd/agv-runtime.service)
   dir: /var/lib/agv/logs
