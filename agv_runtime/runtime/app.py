@@ -184,6 +184,7 @@ class RuntimeApp:
         self._log_handler: Optional[RecorderLogHandler] = None
         self._run_metadata = dict(run_metadata or {})
         self.tick_index = 0
+        self._prev_timing: Optional[TickTiming] = None
         self.last_output: Optional[TickOutput] = None
         self.exit_reason = ""
 
@@ -266,7 +267,7 @@ class RuntimeApp:
                     "uptime_ticks": self.tick_index}
 
         tel = Telemetry(cfg.telemetry, base_dir=cfg.base_dir, goal_validator=map_goal_validator(grid, cspace),
-                        info=info, clock=self.clock, initial_pose_parser=pose_parser)
+                        info=info, clock=self.clock, initial_pose_parser=pose_parser, background=True)
         try:
             tel.open(loop)
         except TelemetryError as exc:
@@ -399,12 +400,14 @@ class RuntimeApp:
         while True:
             await sleep_until(sched.deadline, self.clock)
             woke = self.clock()
-            report = self._tick(woke, sched)
+            inp, scan_age, out = self._tick(woke, sched)
+            # Recording and publishing are part of the tick's measured compute time.
+            self._after_tick(inp, out, scan_age, woke, sched.overrun_streak)
             done = self.clock()
             timing = sched.complete(woke, done)
-            scan_age = report[1]
             self.stats.add(timing, scan_age)
-            self._after_tick(report[0], report[2], timing, scan_age, done)
+            self._prev_timing = timing
+            self._report(inp, out, timing, scan_age)
             if cfg.control.phase_lock and self._latest.frame is not None:
                 sched.phase_lock(self._latest.frame.received_at, 1.0 / cfg.lidar.frequency, cfg.control.phase_lag)
 
@@ -504,16 +507,19 @@ class RuntimeApp:
 
         fut.add_done_callback(done)
 
-    def _after_tick(self, inp: TickInputs, out: TickOutput, timing: TickTiming, scan_age: Optional[float], now: float) -> None:
-        """Recording, telemetry, sd_notify: after the tick's compute is measured."""
-        cfg = self.cfg
+    def _after_tick(self, inp: TickInputs, out: TickOutput, scan_age: Optional[float], now: float,
+                    overrun_streak: int) -> None:
+        """Recording, telemetry, sd_notify of one tick. The loop figures exported are this
+        tick's scan age and the previous tick's compute time and jitter (this one is not over)."""
         rec = self.recorder
         t = out.now
         new_scan = inp.scan is not None and inp.scan_seq != getattr(self, "_last_scan_seq", -2)
         self._last_scan_seq = inp.scan_seq
-        loop_fig = {"compute_ms": timing.compute * 1e3, "jitter_ms": timing.jitter * 1e3,
+        prev = self._prev_timing
+        loop_fig = {"compute_ms": None if prev is None else prev.compute * 1e3,
+                    "jitter_ms": None if prev is None else prev.jitter * 1e3,
                     "scan_age_ms": None if scan_age is None else scan_age * 1e3,
-                    "overruns": self.stats.overruns, "overrun_streak": timing.overrun_streak, "tick": timing.index}
+                    "overruns": self.stats.overruns, "overrun_streak": overrun_streak, "tick": self.tick_index}
         for e in out.events:
             log.info("%s", e)
         if self._was_allowed and not out.safety.allowed:
@@ -541,8 +547,10 @@ class RuntimeApp:
         tel = self.telemetry
         if tel is not None:
             self._publish(tel, inp, out, loop_fig, new_scan, now)
-        self._notify(out, timing, now)
+        self._notify(out, overrun_streak, now)
         self.last_output = out
+
+    def _report(self, inp: TickInputs, out: TickOutput, timing: TickTiming, scan_age: Optional[float]) -> None:
         index = self.tick_index
         self.tick_index += 1
         if self._observer is not None:
@@ -603,7 +611,7 @@ class RuntimeApp:
             "mode": None if self.last_output is None else self.last_output.mode,
         }
 
-    def _notify(self, out: TickOutput, timing: TickTiming, now: float) -> None:
+    def _notify(self, out: TickOutput, overrun_streak: int, now: float) -> None:
         n = self.notifier
         drives_up = self.drives is not None and self.drives.healthy
         lidar_up = self.lidar is not None and self.lidar.connected
@@ -612,7 +620,7 @@ class RuntimeApp:
             log.info("devices up: LiDAR %s:%d streaming, drives enabled; READY", self.cfg.lidar.host, self.cfg.lidar.port)
             n.ready(self._status_text(out))
         if self._watchdog_every is not None and self._ready_sent:
-            healthy = (timing.overrun_streak < self.cfg.safety.overrun_streak_limit
+            healthy = (overrun_streak < self.cfg.safety.overrun_streak_limit
                        and all(not t.done() for t in self._tasks if t.get_name() in ("agv-lidar", "agv-drives")))
             if healthy and (self._last_ping is None or now - self._last_ping >= self._watchdog_every * 0.5):
                 self._last_ping = now

@@ -28,6 +28,7 @@ hook that runs before Python joins non-daemon threads.
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import logging
 import threading
@@ -82,6 +83,7 @@ class Telemetry:
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
         initial_pose_parser: Optional[Callable[[bytes], Any]] = None,
+        background: bool = False,
     ):
         self.cfg = cfg
         self.robot_id = cfg.robot_id
@@ -90,6 +92,13 @@ class Telemetry:
         self._validator = goal_validator
         # payload -> object with .pose (Pose2D) and .rough (bool|None); raises ValueError(reason).
         self._pose_parser = initial_pose_parser
+        # background: puts (JSON encoding + Zenoh) run on a publisher thread; the caller only
+        # appends to a bounded buffer (oldest dropped), so the control loop never waits on Zenoh.
+        self._background = background
+        self._outbox: collections.deque = collections.deque(maxlen=256)
+        self._wake = threading.Event()
+        self._pub_thread: Optional[threading.Thread] = None
+        self.outbox_dropped = 0
         self._info = info if info is not None else {}
         self._clock = clock
         self._wall = wall_clock
@@ -147,7 +156,21 @@ class Telemetry:
         except Exception as exc:
             self.close()
             raise TelemetryError(f"cannot declare Zenoh entities under {self.prefix}: {exc}") from None
+        if self._background:
+            self._pub_thread = threading.Thread(target=self._publisher, name="zenoh-publisher", daemon=True)
+            self._pub_thread.start()
         return self
+
+    def _publisher(self) -> None:
+        while not self._closed:
+            self._wake.wait(0.1)
+            self._wake.clear()
+            while self._outbox and not self._closed:
+                try:
+                    name, body = self._outbox.popleft()
+                except IndexError:
+                    break
+                self._send(name, body)
 
     def close(self) -> None:
         """Undeclare everything and close the session; idempotent, never raises."""
@@ -156,6 +179,9 @@ class Telemetry:
                 self._closed = True
                 return
             self._closed = True
+            self._wake.set()
+            if self._pub_thread is not None and self._pub_thread is not threading.current_thread():
+                self._pub_thread.join(0.5)
             for ent in reversed(self._entities):
                 try:
                     ent.undeclare()
@@ -185,6 +211,17 @@ class Telemetry:
 
     # ---- publishing (from the loop; never raises) ----------------------------------------------
     def _put(self, name: str, body: Mapping[str, Any]) -> bool:
+        if self._background and threading.current_thread() is not self._pub_thread:
+            if self._closed or name not in self._pubs:
+                return False
+            if len(self._outbox) == self._outbox.maxlen:
+                self.outbox_dropped += 1
+            self._outbox.append((name, body))
+            self._wake.set()
+            return True
+        return self._send(name, body)
+
+    def _send(self, name: str, body: Mapping[str, Any]) -> bool:
         pub = self._pubs.get(name)
         if pub is None or self._closed:
             return False

@@ -18,6 +18,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "recorder": ("tools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
     "local": ("tools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
     "drives": ("tools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
+    "loop": ("tools.bench.loop", "live runtime tick compute/jitter/CPU with recorder and telemetry on (mock LMS111 + drive)"),
 }
 
 
