@@ -29,7 +29,7 @@ async def _drive_then(rig, inject, sees, reason: StopReason, turn_ok: bool = Fal
     """The robot drives; ``inject()``; the first tick for which ``sees(report)`` holds already
     commands v = 0 (omega too unless ``turn_ok``) with ``reason``, and the drive gets zero."""
     assert await rig.driving(), "the robot never started driving"
-    assert left_target(rig) != 0
+    assert await wait_for(lambda: left_target(rig) != 0, 1.0), "the drive never got a non-zero target"
     inject()
     first = await rig.until(sees, 5.0)
     assert first is not None, "the runtime never saw the trigger"

@@ -212,7 +212,8 @@ def test_commands_refused_while_accept_commands_is_false():
                 client.put("agv/r1/cmd/stop", "{}")
                 got = []
                 await wait_for(lambda: got.extend(drain(rejected)) or len(got) >= 2)
-                assert [g["command"] for g in got] == ["goal", "stop"]
+                # Each command key has its own Zenoh callback thread: no order between them.
+                assert sorted(g["command"] for g in got) == ["goal", "stop"]
                 assert all("accept_commands is false" in g["reason"] for g in got)
                 await asyncio.sleep(0.1)
                 assert tel.commands.empty() and tel.accepted == 0

@@ -33,6 +33,8 @@ def configure_logging(level: str) -> None:
         lg.setLevel(getattr(logging, level.upper()))
         lg.addHandler(handler)
         lg.propagate = False
+    # canopen logs every SDO abort itself; the drive controller reports them as one clear line.
+    logging.getLogger("canopen").setLevel(logging.CRITICAL)
 
 
 def run(args: argparse.Namespace) -> int:

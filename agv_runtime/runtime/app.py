@@ -184,6 +184,7 @@ class RuntimeApp:
         self._log_handler: Optional[RecorderLogHandler] = None
         self._run_metadata = dict(run_metadata or {})
         self.tick_index = 0
+        self._drives_started = False
         self._prev_timing: Optional[TickTiming] = None
         self.last_output: Optional[TickOutput] = None
         self.exit_reason = ""
@@ -291,7 +292,7 @@ class RuntimeApp:
             await asyncio.gather(*[t for t in self._tasks if t.get_name() == "agv-control-loop"], return_exceptions=True)
         # Wheels first: zero at once, then stop() waits for standstill and disables voltage.
         stops = []
-        if self.drives is not None:
+        if self.drives is not None and self._drives_started:
             with contextlib.suppress(Exception):
                 self.drives.command_wheels(0.0, 0.0)
             stops.append(asyncio.ensure_future(self._stop_drives()))
@@ -348,6 +349,7 @@ class RuntimeApp:
             self.drives = ctl
             try:
                 await ctl.start()
+                self._drives_started = True
                 break
             except DriveError as exc:
                 log.warning("drives: %s; retrying in %g s", exc, cfg.control.device_retry)
