@@ -212,8 +212,7 @@ def test_commands_refused_while_accept_commands_is_false():
                 client.put("agv/r1/cmd/stop", "{}")
                 got = []
                 await wait_for(lambda: got.extend(drain(rejected)) or len(got) >= 2)
-                # Each command key has its own Zenoh callback thread, so the two refusals may
-                # come in either order.
+                # Each command key has its own Zenoh callback thread: no order between them.
                 assert sorted(g["command"] for g in got) == ["goal", "stop"]
                 assert all("accept_commands is false" in g["reason"] for g in got)
                 await asyncio.sleep(0.1)

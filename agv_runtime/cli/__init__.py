@@ -31,6 +31,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "mock-drive": ("tools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
     "sim": ("tools.sim.cli", "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
     "bench-nav": ("tools.bench.nav", "navigation benchmark: the scenario suite in fast mode, hybrid planner vs two baselines"),
+    "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
 }
 
 

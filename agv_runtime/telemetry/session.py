@@ -10,6 +10,7 @@ Keys (``<id>`` = ``telemetry.robot_id``; payloads: :mod:`agv_runtime.telemetry.p
 ``agv/<id>/alive``              liveliness token while the session is open
 ``agv/<id>/info``               queryable: version, config summary, map id
 ``agv/<id>/cmd/goal|stop|release``  subscribed; accepted only if ``accept_commands``
+``agv/<id>/cmd/initial_pose``   subscribed when an ``initial_pose_parser`` is given (same rule)
 ``agv/<id>/cmd/accepted|rejected``  published: each command's outcome, with the reason
 ==============================  ==========================================================
 
@@ -27,6 +28,7 @@ hook that runs before Python joins non-daemon threads.
 from __future__ import annotations
 
 import asyncio
+import collections
 import json
 import logging
 import threading
@@ -45,6 +47,7 @@ from agv_runtime.telemetry.commands import (
     CommandRejected,
     GoalCommand,
     GoalValidator,
+    InitialPoseCommand,
     ReleaseCommand,
     StopCommand,
     parse_goal,
@@ -79,12 +82,23 @@ class Telemetry:
         info: Optional[InfoSource] = None,
         clock: Callable[[], float] = time.monotonic,
         wall_clock: Callable[[], float] = time.time,
+        initial_pose_parser: Optional[Callable[[bytes], Any]] = None,
+        background: bool = False,
     ):
         self.cfg = cfg
         self.robot_id = cfg.robot_id
         self.prefix = f"agv/{cfg.robot_id}"
         self._base_dir = Path(base_dir)
         self._validator = goal_validator
+        # payload -> object with .pose (Pose2D) and .rough (bool|None); raises ValueError(reason).
+        self._pose_parser = initial_pose_parser
+        # background: puts (JSON encoding + Zenoh) run on a publisher thread; the caller only
+        # appends to a bounded buffer (oldest dropped), so the control loop never waits on Zenoh.
+        self._background = background
+        self._outbox: collections.deque = collections.deque(maxlen=256)
+        self._wake = threading.Event()
+        self._pub_thread: Optional[threading.Thread] = None
+        self.outbox_dropped = 0
         self._info = info if info is not None else {}
         self._clock = clock
         self._wall = wall_clock
@@ -136,12 +150,27 @@ class Telemetry:
                                                        congestion_control=zenoh.CongestionControl.DROP)
             self._entities.append(s.liveliness().declare_token(f"{self.prefix}/alive"))
             self._entities.append(s.declare_queryable(f"{self.prefix}/info", self._on_info))
-            for name in ("goal", "stop", "release"):
+            names = ("goal", "stop", "release") + (("initial_pose",) if self._pose_parser is not None else ())
+            for name in names:
                 self._entities.append(s.declare_subscriber(f"{self.prefix}/cmd/{name}", self._make_cmd_cb(name)))
         except Exception as exc:
             self.close()
             raise TelemetryError(f"cannot declare Zenoh entities under {self.prefix}: {exc}") from None
+        if self._background:
+            self._pub_thread = threading.Thread(target=self._publisher, name="zenoh-publisher", daemon=True)
+            self._pub_thread.start()
         return self
+
+    def _publisher(self) -> None:
+        while not self._closed:
+            self._wake.wait(0.1)
+            self._wake.clear()
+            while self._outbox and not self._closed:
+                try:
+                    name, body = self._outbox.popleft()
+                except IndexError:
+                    break
+                self._send(name, body)
 
     def close(self) -> None:
         """Undeclare everything and close the session; idempotent, never raises."""
@@ -150,6 +179,9 @@ class Telemetry:
                 self._closed = True
                 return
             self._closed = True
+            self._wake.set()
+            if self._pub_thread is not None and self._pub_thread is not threading.current_thread():
+                self._pub_thread.join(0.5)
             for ent in reversed(self._entities):
                 try:
                     ent.undeclare()
@@ -179,6 +211,17 @@ class Telemetry:
 
     # ---- publishing (from the loop; never raises) ----------------------------------------------
     def _put(self, name: str, body: Mapping[str, Any]) -> bool:
+        if self._background and threading.current_thread() is not self._pub_thread:
+            if self._closed or name not in self._pubs:
+                return False
+            if len(self._outbox) == self._outbox.maxlen:
+                self.outbox_dropped += 1
+            self._outbox.append((name, body))
+            self._wake.set()
+            return True
+        return self._send(name, body)
+
+    def _send(self, name: str, body: Mapping[str, Any]) -> bool:
         pub = self._pubs.get(name)
         if pub is None or self._closed:
             return False
@@ -259,6 +302,14 @@ class Telemetry:
                 cmd = GoalCommand(x, y, theta, now)
             elif name == "stop":
                 cmd = StopCommand(now, parse_stop(data))
+            elif name == "initial_pose":
+                assert self._pose_parser is not None
+                try:
+                    parsed = self._pose_parser(data)
+                except ValueError as exc:
+                    raise CommandRejected(str(exc)) from None
+                p = parsed.pose
+                cmd = InitialPoseCommand(float(p.x), float(p.y), float(p.theta), parsed.rough, now)
             else:
                 cmd = ReleaseCommand(now)
             loop, queue = self._loop, self.commands
@@ -283,6 +334,8 @@ class Telemetry:
                                 "time": self._wall()}
         if isinstance(cmd, GoalCommand):
             body["goal"] = {"x": cmd.x, "y": cmd.y, "theta": cmd.theta}
+        elif isinstance(cmd, InitialPoseCommand):
+            body["pose"] = {"x": cmd.x, "y": cmd.y, "theta": cmd.theta, "rough": cmd.rough}
         self._put("cmd/accepted", body)
 
     def _reject(self, name: str, reason: str, data: bytes, now: float) -> None:
