@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import base64
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import jsonschema
@@ -79,6 +81,14 @@ def test_hil_reaches_goal_and_the_log_replays_exactly(tmp_path):
             jobs[out.plan_job.job_id] = out.plan_job
         assert tr.first_difference(rec.result, tr.TickResult.of(out)) is None, f"tick {rec.tick}"
     assert any(r.delivered for r in ticks) and any(r.result.command[0] > 0.3 for r in ticks)
+
+    # The operator's tool on the same log: `agv replay` re-decodes the telegrams and the CAN
+    # frames itself (no recorded odometry), takes the config from the log, and matches exactly.
+    proc = subprocess.run([sys.executable, "-m", "agv_runtime", "replay", str(result.mcap_paths[0]), "--json",
+                           "--no-progress"], capture_output=True, text=True, timeout=60, cwd=REPO)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    report = json.loads(proc.stdout)
+    assert report["match"] and report["ticks"] == s.ticks and report["input_differences"] == 0, report
 
 
 def test_vcan_mode_refuses_clearly_without_vcan0(tmp_path):

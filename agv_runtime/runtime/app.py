@@ -51,6 +51,7 @@ from agv_runtime.planning.global_planner import warm_up
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.recorder import McapRecorder, RecorderLogHandler
 from agv_runtime.runtime import tick_record
+from agv_runtime.runtime.run_metadata import run_metadata as config_metadata
 from agv_runtime.runtime.core import (
     CoreCommand,
     EStop,
@@ -228,7 +229,9 @@ class RuntimeApp:
         cfg = self.cfg
         warm_up()  # compile the planner cores before the first tick needs them
         self.core = RuntimeCore(cfg, self.grid)
-        meta = {"config_period": str(cfg.control.period), "map": self.grid.name, **self._run_metadata}
+        # The effective config travels in the log, so `agv replay LOG` needs no --config.
+        meta = {"config_period": str(cfg.control.period), "map": self.grid.name,
+                **config_metadata(cfg, self.grid), **self._run_metadata}
         self.recorder = McapRecorder(cfg.recorder, resolve_path(cfg, cfg.recorder.dir), robot_id=cfg.telemetry.robot_id,
                                      clock=self.clock, on_alarm=self._recorder_alarm(loop), metadata=meta)
         self.recorder.start()
@@ -378,6 +381,11 @@ class RuntimeApp:
     def _on_can_frame(self, direction: str, msg) -> None:
         now = self.clock()
         if direction == "rx":
+            # Stamp with the controller's own receipt time, the one its feedback carries, so
+            # replay re-decodes every frame with exactly the stamp the live decoder used.
+            rx_stamp = getattr(self.drives, "last_rx_stamp", None)
+            if rx_stamp is not None:
+                now = rx_stamp
             seq = self._rx_seq
             self._rx_seq += 1
             self.counters.can_rx += 1
