@@ -44,6 +44,7 @@ import numpy as np
 from agv_runtime.config import Config
 from agv_runtime.types import Pose2D
 from tools.sim.collision import ClearanceField, check_motion
+from tools.sim.fast import Progress
 from tools.sim.feed import LidarFeed
 from tools.sim.robot import DriveGeometry, RobotState, step_robot
 from tools.sim.scenario import Scenario, SimSummary, load_scenario, load_scenario_map, scenario_config
@@ -57,19 +58,8 @@ class HilError(RuntimeError):
     """The HIL run cannot be set up (no vcan0, python-can-remote missing, a mock did not start)."""
 
 
-@dataclass(frozen=True)
-class HilProgress:
-    """Live state for a progress line (about 2 Hz): world time (s), true pose, distance to the
-    current goal (m), true speed (m/s), the runtime's health and mode, goal index."""
-
-    t: float
-    pose: Pose2D
-    dist_to_goal: float
-    speed: float
-    health: str
-    mode: str
-    goal_index: int
-    goals: int
+# The live view of a run is the same record in both modes, so `agv sim` prints one progress line.
+HilProgress = Progress
 
 
 @dataclass
@@ -455,9 +445,10 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                 next_progress = now + 0.5
                 rep = ticks["last"]
                 speed = 0.5 * geom.wheel_radius * (state.left_rad_s + state.right_rad_s)
-                progress(HilProgress(t, state.pose, dist, speed,
-                                     "starting" if rep is None else rep.output.safety.health.value,
-                                     "starting" if rep is None else rep.output.mode, goal_idx, len(scn.goals)))
+                omega = geom.wheel_radius * (state.right_rad_s - state.left_rad_s) / geom.track_width
+                progress(Progress(t, goal_idx, dist, speed, omega,
+                                  "starting" if rep is None else rep.output.safety.health.value,
+                                  "starting" if rep is None else rep.output.mode))
     finally:
         if session is not None:
             session.close()
