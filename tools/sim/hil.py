@@ -61,6 +61,9 @@ class HilError(RuntimeError):
 # The live view of a run is the same record in both modes, so `agv sim` prints one progress line.
 HilProgress = Progress
 
+# How long (s) the runtime may report "arrived" away from the true goal before the run ends.
+ARRIVED_HOLD = 1.0
+
 
 @dataclass
 class HilResult:
@@ -395,6 +398,7 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
     last = loop.time()
     next_progress = last
     session = None
+    arrived_since = None
     max_obs = world.max_obstacle_speed()
     try:
         while contact is None:
@@ -438,6 +442,15 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                     await asyncio.sleep(0.3)  # let the link come up before the put
                 nx, ny = scn.goals[goal_idx]
                 session.put(f"agv/{cfg.telemetry.robot_id}/cmd/goal", json.dumps({"x": nx, "y": ny}))
+            # The robot thinks it has arrived but the truth is not within the tolerance (its pose
+            # estimate is off by more): it will not move again, so end the run, not reached.
+            rep = ticks["last"]
+            if rep is not None and rep.output.mode == "arrived" and dist >= tol:
+                arrived_since = t if arrived_since is None else arrived_since
+                if t - arrived_since > ARRIVED_HOLD:
+                    break
+            else:
+                arrived_since = None
             first_tick = ticks["first"]
             if first_tick is not None and t - first_tick > scn.time_limit:
                 break
