@@ -16,8 +16,8 @@ from agv_runtime.config import load_config
 from agv_runtime.control.safety import Health, StopReason
 from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.planning.map_io import load_map
-from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, TickInputs
-from agv_runtime.types import Pose2D
+from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, SetPose, TickInputs
+from agv_runtime.types import Pose2D, Scan
 from tools.sim.raycast import LidarModel, simulate_scan
 from tools.sim.robot import DriveGeometry, RobotState, step_robot
 from tools.sim.world import BoxObstacle, World
@@ -94,3 +94,32 @@ def test_no_scan_means_stop():
                                commands=(GoalRequest(14.0, 8.0),)))
     assert out.command.v == 0.0 and StopReason.NO_SCAN in out.safety.reasons
     assert out.plan_job is not None and out.plan_job.goal_xy == (14.0, 8.0)
+
+
+def test_localization_lost_stops_the_robot_and_recovery_releases_it():
+    """Issue 8: low localizer confidence for localization.lost_time -> the safety supervisor
+    holds the wheels with reason localization_lost; good matches again -> it lets go."""
+    cfg, grid, core, world = make(extra=("localization.method=scan_match",))
+    model = LidarModel.lms111(0.5, 50.0, 0.0)
+    rng = np.random.default_rng(1)
+    pose = Pose2D(5.0, 8.0, 0.3)
+    core.tick(TickInputs(now=0.0, odometry=WheelOdometry(0.0, 0.0, 0.0), odometry_seq=0,
+                         commands=(SetPose(pose),)))
+    T = cfg.control.period
+    lost_time = cfg.localization.lost_time
+    outs = []
+    for k in range(1, int((lost_time + 4.0) / T)):
+        t = k * T
+        scan = simulate_scan(world, pose, t, model, rng).scan
+        blind = 0.5 <= t < lost_time + 2.0
+        if blind:  # a covered LiDAR: no returns at all
+            scan = Scan(scan.stamp, scan.angle_min, scan.angle_increment, np.full(scan.count, scan.range_max),
+                        np.zeros(scan.count, bool), scan.range_max, scan.range_min)
+        outs.append((t, blind, core.tick(TickInputs(now=t, scan=scan, scan_seq=k,
+                                                     odometry=WheelOdometry(t, 0.0, 0.0), odometry_seq=k))))
+    lost = [t for t, _, o in outs if StopReason.LOCALIZATION_LOST in o.safety.reasons]
+    assert lost, "a blind LiDAR must end in localization_lost"
+    assert min(lost) >= 0.5 + lost_time - 1e-6  # not before confidence was low for lost_time
+    assert all(o.command == o.safety.limit(o.planner_command) and not o.safety.allowed
+               for t, _, o in outs if t in lost)
+    assert outs[-1][2].safety.health == Health.OK and not outs[-1][2].localization.get("lost")
