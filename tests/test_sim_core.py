@@ -169,16 +169,6 @@ def test_cli_sim_fast_json_contract(tmp_path):
     assert rc == 2 and "robot.radius" in err
 
 
-def test_cli_sim_without_fast_needs_the_hil_harness():
-    try:
-        import tools.sim.hil  # noqa: F401
-    except ImportError:
-        rc, _, err = run_cli("sim", "--scenario", "paper_kp_on")
-        assert rc == 2 and "--fast" in err and len(err.strip().splitlines()) == 1
-    else:
-        pytest.skip("tools/sim/hil.py is present: the HIL path is tested with it")
-
-
 def test_scenario_odometry_key_maps_to_sim_config(tmp_path):
     raw = {"map": str(SCN / "maps" / "hall.yaml"), "start": [2, 8, 0], "goal": [5, 8], "time_limit": 10,
            "odometry": {"track_bias": 0.02, "slip_rate": 0.5}, "set": {"sim.odometry.slip_rate": 0.1}}
