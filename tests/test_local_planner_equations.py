@@ -287,3 +287,53 @@ def test_disk_exact_clearance_checks_beyond_the_paper():
     assert clearance_speed(0.2, 1.0, 1.0) == pytest.approx(0.2)  # k_v f
     assert clearance_speed(0.02, 10.0, 1.0) == pytest.approx(math.sqrt(0.04))  # sqrt(2 a f)
     assert clearance_speed(math.inf, 1.0, 1.0) == math.inf
+
+
+def test_clearance_margins_derive_from_the_safety_stop_zone():
+    from agv_runtime.control.safety import stop_zone_gap
+    from agv_runtime.planning.clearance import clearance_margins, clearance_speed
+
+    m = clearance_margins(0.25, 0.05, 0.05, 0.15)
+    assert m.radius == pytest.approx(0.35) and m.standoff == pytest.approx(0.20)
+    old = clearance_margins(0.25, 0.05, 0.05, 0.15, respect_stop_zone=False)
+    assert old.radius == pytest.approx(0.30) and old.standoff == 0.0
+    # The stand-off comes off the free distance: at rest there, then eq. 16's law beyond it.
+    assert clearance_speed(0.2, 1.0, 1.0, standoff=0.2) == 0.0
+    assert clearance_speed(0.5, 1.0, 1.0, standoff=0.2) == pytest.approx(0.3)
+
+    # Through the planner: a wall straight ahead, the subgoal just before it (eq. 16 on the
+    # heading; near_field off so that only the clearance limit acts). v > 0 exactly while the
+    # planner's wider disk has more than the stand-off of free travel, which leaves the safety
+    # supervisor's zone gap above stop_distance + safety_margin; the zone follows safety.*.
+    inc = 0.5 * DEG
+    angles = -135 * DEG + inc * np.arange(541)
+
+    def wall_scan(x_wall):
+        c = np.cos(angles)
+        r = np.full(angles.shape, 30.0)
+        r[c > 1e-6] = np.minimum(x_wall / c[c > 1e-6], 30.0)
+        return Scan.from_ranges(0.0, -135 * DEG, inc, r, range_max=20.0)
+
+    for overrides in ([], ["safety.lateral_margin=0.1", "safety.stop_distance=0.3"]):
+        cfg = load_config(None, ["planner.local.near_field=false", *overrides])
+        lp = AdaptiveWindowPlanner(cfg.planner.local, cfg.robot, cfg.control.period, cfg.safety)
+        zone, margin = cfg.safety, cfg.planner.local.safety_margin
+        assert lp.clearance_radius == pytest.approx(cfg.robot.radius + zone.lateral_margin + margin)
+        assert lp.margins.standoff == pytest.approx(zone.stop_distance + margin)
+        moving = 0
+        for x_wall in np.arange(0.305, 1.5, 0.01):  # (off the exact boundary)
+            scan = wall_scan(float(x_wall))
+            dec = lp.decide(lp.window(scan, 3.0), scan, 0.95 * float(x_wall), 0.0, False)
+            assert dec.choice.kind == DIRECT
+            v = dec.command.v
+            assert (v > 0.0) == (x_wall - lp.clearance_radius > lp.margins.standoff), (overrides, x_wall, v)
+            if v > 0.0:
+                moving += 1
+                assert stop_zone_gap(scan, cfg.robot.radius, zone.lateral_margin) > zone.stop_distance + margin
+        assert moving > 40
+    # Without respect_stop_zone the old behaviour: the planner drives on into the zone.
+    cfg = load_config(None, ["planner.local.near_field=false", "planner.local.respect_stop_zone=false"])
+    lp = AdaptiveWindowPlanner(cfg.planner.local, cfg.robot, cfg.control.period, cfg.safety)
+    scan = wall_scan(0.40)
+    assert stop_zone_gap(scan, cfg.robot.radius, cfg.safety.lateral_margin) < cfg.safety.stop_distance
+    assert lp.decide(lp.window(scan, 3.0), scan, 0.38, 0.0, False).command.v > 0.0

@@ -43,6 +43,11 @@ def test_suite_scenario_passes_with_the_hybrid_planner(name):
     gx, gy = scn.goals[-1]
     assert math.hypot(res.poses[-1, 0] - gx, res.poses[-1, 1] - gy) < cfg.planner.local.goal_tolerance + 0.1
     assert s.replans == sum(1 for reason, _ in res.plans if reason != "goal")
+    if not scn.dynamic:
+        # A static scene: the planner keeps its margin outside the safety stop zone on its own,
+        # so the protective stop never fires and the disk stays clear of the zone's width.
+        assert s.stop_events == 0, (s.stop_events, s.extra["stop_reason_ticks"])
+        assert s.min_clearance_m > cfg.safety.lateral_margin + 0.5 * cfg.planner.local.safety_margin
 
 
 def test_blocked_aisle_needs_the_line_of_sight_switching_fix():
@@ -57,13 +62,15 @@ def test_blocked_aisle_needs_the_line_of_sight_switching_fix():
 
 
 def test_fast_run_is_deterministic_and_logs_truth_beside_the_estimate():
+    # The blocked aisle forces a stall replan at about 33.5 s: the synchronous plan delivery is
+    # part of what must repeat.
     runs = []
     for _ in range(2):
-        scn, cfg, grid = setup("paper_kp_front", "localization.method=scan_match", "sim.odometry.noise_std=0.01",
+        scn, cfg, grid = setup("blocked_aisle_replan", "localization.method=scan_match", "sim.odometry.noise_std=0.01",
                                "sim.odometry.slip_rate=0.2")
         runs.append(run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg), 36.0))
     a, b = runs
-    assert a.summary.replans >= 1  # the synchronous plan delivery is part of what repeats
+    assert a.summary.replans >= 1
     assert np.array_equal(a.commands, b.commands) and np.array_equal(a.wheels, b.wheels)
     assert np.array_equal(a.track, b.track) and np.array_equal(a.estimates, b.estimates)
     ja, jb = a.summary.to_json(), b.summary.to_json()
@@ -75,7 +82,7 @@ def test_fast_run_is_deterministic_and_logs_truth_beside_the_estimate():
     assert 0.0 < a.summary.extra["pose_max_m"] == pytest.approx(err.max())
     assert a.summary.extra["pose_rms_m"] == pytest.approx(math.sqrt(np.mean(err ** 2)))
     # A different seed changes the noise, and so the commands.
-    scn, cfg, grid = setup("paper_kp_front", "localization.method=scan_match", "sim.odometry.noise_std=0.01",
+    scn, cfg, grid = setup("blocked_aisle_replan", "localization.method=scan_match", "sim.odometry.noise_std=0.01",
                            "sim.odometry.slip_rate=0.2", "sim.seed=7")
     c = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg), 10.0)
     assert not np.array_equal(a.commands[:len(c.commands)], c.commands[:len(a.commands)])
@@ -157,6 +164,8 @@ def test_cli_sim_fast_json_contract(tmp_path):
     assert list(summary) == ["reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
                              "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
     assert summary["reached"] is True and summary["collision"] is False and summary["ticks"] > 0
+    # The pallet is passed with the planner's own margin: no protective stop on the way.
+    assert summary["stop_events"] == 0 and summary["min_clearance_m"] > 0.1
     assert (tmp_path / "r.png").read_bytes()[:4] == b"\x89PNG"
     # Not reached -> non-zero; the blind baseline waits in front of the new obstacle.
     rc, out, _ = run_cli("sim", "--fast", "--json", "--scenario", str(SCN / "paper_kp_on.yaml"),

@@ -16,8 +16,15 @@ import numpy as np
 
 from agv_runtime.config.sections.planner_local import LocalPlannerConfig
 from agv_runtime.config.sections.robot import RobotConfig
+from agv_runtime.config.sections.safety import SafetyConfig
 from agv_runtime.planning.direction import DirectionChoice, beam_index, choose_direction, in_field_of_view
-from agv_runtime.planning.clearance import clearance_speed, corridor_free_distance, near_field_blocked
+from agv_runtime.planning.clearance import (
+    ClearanceMargins,
+    clearance_margins,
+    clearance_speed,
+    corridor_free_distance,
+    near_field_blocked,
+)
 from agv_runtime.planning.velocity import goal_braking_speed, paper_velocity
 from agv_runtime.planning.window import (
     WindowView,
@@ -61,12 +68,21 @@ def check_scan(scan: Scan) -> None:
 
 
 class AdaptiveWindowPlanner:
-    """Parameters of §3 taken from ``planner.local``, ``robot`` and ``control.period``."""
+    """Parameters of §3 taken from ``planner.local``, ``robot`` and ``control.period``.
 
-    def __init__(self, local: LocalPlannerConfig, robot: RobotConfig, period: float):
+    ``safety``: the supervisor's config, whose stop zone the clearance checks keep out of
+    (beyond the paper, see :func:`~agv_runtime.planning.clearance.clearance_margins`); None =
+    the default ``safety.*`` values.
+    """
+
+    def __init__(self, local: LocalPlannerConfig, robot: RobotConfig, period: float,
+                 safety: SafetyConfig | None = None):
         self.cfg = local
         self.robot = robot
         self.period = float(period)
+        zone = safety if safety is not None else SafetyConfig()
+        self.margins: ClearanceMargins = clearance_margins(robot.radius, local.safety_margin, zone.lateral_margin,
+                                                           zone.stop_distance, local.respect_stop_zone)
 
     def window_bounds(self, scan: Scan) -> tuple[float, float]:
         """Eq. 20: the r_win interval for this scanner (strictly inside (r_rob, d_max))."""
@@ -93,8 +109,8 @@ class AdaptiveWindowPlanner:
 
     @property
     def clearance_radius(self) -> float:
-        """Disk radius of the clearance checks: robot.radius + planner.local.safety_margin (m)."""
-        return self.robot.radius + self.cfg.safety_margin
+        """Disk radius of the clearance checks (m), see :attr:`margins`."""
+        return self.margins.radius
 
     def decide(self, view: WindowView, scan: Scan, dist: float, theta_gr: float,
                final_goal: bool) -> LocalDecision:
@@ -119,7 +135,7 @@ class AdaptiveWindowPlanner:
         free = math.inf
         if cfg.clearance_limit and cmd.v > 0.0:
             free = self.free_ahead(scan)
-            cap = clearance_speed(free, cfg.k_v, self.robot.acc_max)
+            cap = clearance_speed(free, cfg.k_v, self.robot.acc_max, self.margins.standoff)
             if cmd.v > cap:
                 cmd = VelocityCommand(cap, cmd.omega)
         if final_goal and cfg.goal_braking:
@@ -135,8 +151,8 @@ class AdaptiveWindowPlanner:
         return LocalDecision(choice, cmd, psi, dr, r_next, dw_rob, at_min, free)
 
     def free_ahead(self, scan: Scan) -> float:
-        """Free straight-ahead distance (m) of the disk robot.radius + planner.local.safety_margin
-        among the scan's valid returns (beyond the paper, see :func:`clearance_speed`)."""
+        """Free straight-ahead distance (m) of the clearance disk (:attr:`margins`) among the
+        scan's valid returns (beyond the paper, see :func:`clearance_speed`)."""
         ok = scan.valid & (scan.ranges >= scan.range_min)
         r = scan.ranges[ok]
         a = scan.angles[ok]

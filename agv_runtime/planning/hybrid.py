@@ -180,7 +180,7 @@ class HybridPlanner:
         self.local_cfg = local
         self.replan_cfg = local.replan
         self.period = float(cfg.control.period)
-        self.local = AdaptiveWindowPlanner(local, cfg.robot, self.period)
+        self.local = AdaptiveWindowPlanner(local, cfg.robot, self.period, cfg.safety)
         self._global = global_planner
         self._lock = threading.Lock()
         self._pending_plan: Any = None

@@ -74,15 +74,26 @@ class LocalPlannerConfig:
     clearance_limit: bool = spec(
         True,
         doc="beyond the paper: v <= min(k_v f, sqrt(2 robot.acc_max f)), f = free straight-ahead distance "
-        "of the disk robot.radius + safety_margin among the scan points",
+        "of the clearance disk among the scan points less the stand-off (see respect_stop_zone)",
     )
     near_field: bool = spec(
         True,
-        doc="beyond the paper: beams the disk robot.radius + safety_margin cannot drive along because of "
+        doc="beyond the paper: beams the clearance disk (see respect_stop_zone) cannot drive along because of "
         "a return nearer than near_field_range leave Psi_path (exact asin widening close up)",
     )
     near_field_range: float = spec(1.0, gt=0.0, doc="range (m) of the near-field disk check")
-    safety_margin: float = spec(0.05, ge=0.0, doc="extra radius (m) of the disk of clearance_limit and near_field")
+    safety_margin: float = spec(
+        0.05,
+        ge=0.0,
+        doc="margin (m) clearance_limit and near_field keep outside the safety stop zone (respect_stop_zone) "
+        "or around the robot disk (without it)",
+    )
+    respect_stop_zone: bool = spec(
+        True,
+        doc="beyond the paper: the clearance disk is robot.radius + safety.lateral_margin + safety_margin and "
+        "clearance_limit brings v to 0 at safety.stop_distance + safety_margin of free travel, so the planner "
+        "stays out of the safety supervisor's stop zone; false: disk robot.radius + safety_margin, v = 0 at contact",
+    )
     switch_line_of_sight: bool = spec(
         True,
         doc="beyond the paper: switching step 3 (a path node before KP_i+1 in sight) moves on to KP_i+1 only "
