@@ -1,7 +1,8 @@
 """Localization: likelihood field, correlative matcher, odometry estimator and the fused localizer.
 
-Scans are ray cast on a generated floor map (tools/bench/loc_world.py); odometry is corrupted by
-the simulator's odometry noise model (tools/sim/odometry_noise.py).
+Scans are ray cast on a generated floor map (tools/bench/loc_world.py) by the simulator's ray
+caster (tools/sim/raycast.py); odometry is corrupted by the simulator's odometry noise model
+(tools/sim/odometry_noise.py).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from agv_runtime.localization.odometry_estimator import OdometryEstimator
 from agv_runtime.localization.scan_matcher import CorrelativeScanMatcher, SearchWindow
 from agv_runtime.planning.grid_map import OCCUPIED, GridMap
 from agv_runtime.types import Pose2D, Scan
-from tools.bench.loc_world import GridRayCaster, generated_floor_map, waypoint_drive
+from tools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
 from tools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 
 TRACK = 0.4
@@ -31,7 +32,7 @@ CFG = LocalizationConfig(method="scan_match")
 @pytest.fixture(scope="module")
 def world():
     grid = generated_floor_map()
-    return grid, GridRayCaster(grid)
+    return grid, SimLidar(grid)
 
 
 def pose_error(a: Pose2D, b: Pose2D) -> tuple[float, float]:
@@ -355,7 +356,7 @@ def test_tracks_with_unmapped_obstacles_in_view(world):
         i, j = int(cx / grid.resolution), int(cy / grid.resolution)
         occ[j - 3 : j + 3, i - 3 : i + 3] = OCCUPIED
     world_grid = GridMap(occ, grid.resolution, grid.origin_x, grid.origin_y)
-    caster = GridRayCaster(world_grid)
+    caster = SimLidar(world_grid)
     run = waypoint_drive(Pose2D(1.5, 18.6, 0.0), [(15.0, 18.6)], 0.8, 0.8, 0.02, TRACK)
     loc = ScanMatchLocalizer(grid, CFG, TRACK)
     loc.reset(run[0][1], 0.0, rough=False)
@@ -373,7 +374,7 @@ def test_match_covariance_is_large_along_a_featureless_corridor():
     occ[:4, :] = OCCUPIED
     occ[-4:, :] = OCCUPIED  # two long parallel walls, nothing else: x is unobservable
     grid = GridMap(occ, 0.05, 0.0, 0.0)
-    caster = GridRayCaster(grid)
+    caster = SimLidar(grid)
     truth = Pose2D(20.0, 1.5, 0.0)
     scan = caster.scan(truth, range_max=8.0)  # walls end beyond range: no end caps in view
     field = likelihood_field_for(grid, CFG.sigma, CFG.max_distance, 4, 1.0)

@@ -1,11 +1,7 @@
-"""A generated floor map and a small vectorised grid ray caster, for localization tests and bench.
+"""A generated floor map, scans of it and a waypoint drive, for localization tests and bench.
 
-This is a stand-in until the simulator's own ray caster (tools/sim) is in main: it needs only a
-GridMap. Frames and units: map frame, metres, radians (REP-103).
-
-Ray casting is sphere tracing on the map's Euclidean distance transform: every ray advances by
-the clearance to the nearest occupied cell (always safe), switching to quarter-cell steps near
-surfaces, and the hit is refined by bisection to ~1 mm. All beams of a scan move together.
+Scans come from the simulator's ray caster (tools/sim/raycast.py) through :class:`SimLidar`.
+Frames and units: map frame, metres, radians (REP-103).
 """
 
 from __future__ import annotations
@@ -13,13 +9,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import ndimage
 
 from agv_runtime.planning.grid_map import FREE, OCCUPIED, GridMap
 from agv_runtime.types import Pose2D, Scan
-
-LMS111_ANGLE_MIN = -math.radians(135.0)
-LMS111_INCREMENT = math.radians(0.5)  # 541 beams over 270 degrees
+from tools.sim.raycast import LidarModel, simulate_scan
+from tools.sim.world import World
 
 
 def generated_floor_map(width_m: float = 30.0, height_m: float = 20.0, resolution: float = 0.05, seed: int = 7) -> GridMap:
@@ -51,54 +45,14 @@ def generated_floor_map(width_m: float = 30.0, height_m: float = 20.0, resolutio
     return GridMap(occ, resolution, 0.0, 0.0, name=f"generated-{seed}")
 
 
-class GridRayCaster:
-    """Casts LiDAR beams against a GridMap's occupied cells (unknown cells are transparent)."""
+class SimLidar:
+    """LMS111 scans (541 beams over 270 deg, robot frame) of a GridMap, cast by the simulator's
+    exact ray caster (:func:`tools.sim.raycast.simulate_scan` on a :class:`tools.sim.world.World`
+    of the map alone; unknown cells block rays, as in the simulator)."""
 
     def __init__(self, grid: GridMap):
         self.grid = grid
-        self.occupied = grid.occupancy >= grid.occupied_thresh
-        # Clearance from a point to the nearest occupied cell's boundary is at least the distance
-        # between centres minus half a cell diagonal.
-        self.clearance = ndimage.distance_transform_edt(~self.occupied) * grid.resolution - grid.resolution * 0.71
-
-    def _lookup(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        g = self.grid
-        i = np.floor((x - g.origin_x) / g.resolution).astype(np.int64)
-        j = np.floor((y - g.origin_y) / g.resolution).astype(np.int64)
-        inside = (i >= 0) & (i < g.width) & (j >= 0) & (j < g.height)
-        flat = np.where(inside, j * g.width + i, 0)
-        return inside, self.occupied.ravel()[flat] & inside, self.clearance.ravel()[flat]
-
-    def cast(self, x: float, y: float, angles: np.ndarray, range_max: float = 20.0, range_min: float = 0.05) -> np.ndarray:
-        """Ranges (m) from (x, y) along map-frame ``angles``; NaN where nothing is hit."""
-        angles = np.asarray(angles, dtype=np.float64)
-        dx, dy = np.cos(angles), np.sin(angles)
-        r = np.full(angles.shape, range_min)
-        hit_r = np.full(angles.shape, np.nan)
-        active = np.arange(angles.size)
-        quarter = self.grid.resolution * 0.25
-        for _ in range(20000):
-            if active.size == 0:
-                break
-            ra = r[active]
-            inside, occ, clear = self._lookup(x + ra * dx[active], y + ra * dy[active])
-            hit_r[active[occ]] = ra[occ]
-            keep = ~(occ | ~inside | (ra > range_max))
-            active = active[keep]
-            r[active] += np.maximum(clear[keep], quarter)
-        # Bisection between the last free sample (at most a quarter cell back) and the hit.
-        h = np.flatnonzero(np.isfinite(hit_r))
-        hi = hit_r[h]
-        lo = np.maximum(hi - quarter, range_min)
-        for _ in range(8):
-            mid = 0.5 * (lo + hi)
-            _, o, _ = self._lookup(x + mid * dx[h], y + mid * dy[h])
-            hi = np.where(o, mid, hi)
-            lo = np.where(o, lo, mid)
-        out = np.full(angles.shape, np.nan)
-        out[h] = hi
-        out[out > range_max] = np.nan
-        return out
+        self.world = World(grid)
 
     def scan(
         self,
@@ -106,17 +60,12 @@ class GridRayCaster:
         stamp: float = 0.0,
         rng: np.random.Generator | None = None,
         noise_std: float = 0.0,
-        angle_min: float = LMS111_ANGLE_MIN,
-        angle_increment: float = LMS111_INCREMENT,
-        count: int = 541,
         range_max: float = 20.0,
     ) -> Scan:
-        """An LMS111-like scan (robot frame) taken at ``pose``, with Gaussian range noise."""
-        beam = angle_min + angle_increment * np.arange(count)
-        ranges = self.cast(pose.x, pose.y, beam + pose.theta, range_max=range_max)
-        if rng is not None and noise_std > 0:
-            ranges = ranges + rng.normal(0.0, noise_std, ranges.shape)
-        return Scan.from_ranges(stamp, angle_min, angle_increment, ranges, range_max=range_max)
+        """A scan taken at ``pose`` (map frame) stamped ``stamp`` (s), with Gaussian range noise
+        of ``noise_std`` (m, drawn from ``rng``) and no return beyond ``range_max`` (m)."""
+        model = LidarModel(noise_std=noise_std if rng is not None else 0.0, range_max=range_max)
+        return simulate_scan(self.world, pose, stamp, model, rng if rng is not None else np.random.default_rng(0)).scan
 
 
 def waypoint_drive(

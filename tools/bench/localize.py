@@ -24,7 +24,7 @@ from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.localization.likelihood_field import build_likelihood_field
 from agv_runtime.localization.localizer import N_LEVELS, ScanMatchLocalizer
 from agv_runtime.types import Pose2D
-from tools.bench.loc_world import GridRayCaster, generated_floor_map, waypoint_drive
+from tools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
 from tools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 
 TARGET_P99_MS = 5.0
@@ -77,7 +77,7 @@ def _percentiles(ms: np.ndarray) -> dict:
 def run(args: argparse.Namespace) -> dict:
     n_scans = max(10, int(args.scans))
     grid, start, waypoints = _route(args)
-    caster = GridRayCaster(grid)
+    caster = SimLidar(grid)
     cfg = LocalizationConfig(method="scan_match")
     period = cfg.update_period
     dt = 0.02
