@@ -144,6 +144,12 @@ def test_bench_nav_smoke():
     assert result["success"]["hybrid"] == "1/1"
     table = format_table(result)
     assert "pose_rms_m" in table and table.count("paper_door_obstacle") == 3
+    # The door scene is static: its stops and clearance make the per-planner static summary.
+    assert all(r["static"] for r in result["rows"])
+    for r in result["rows"]:
+        assert result["static"][r["planner"]] == {"scenarios": 1, "stop_events": r["stops"],
+                                                  "min_clearance_m": r["clear_m"]}
+    assert result["static"]["hybrid"]["stop_events"] == 0 and "static scenarios: hybrid 0 stops" in table
     json.dumps(result)
 
 

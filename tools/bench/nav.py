@@ -5,8 +5,10 @@ Runs every scenario of config/scenarios/ (or the ones named) in fast mode
 planner: the hybrid planner and the two baselines (raw safe-A* path + pure pursuit, and a
 classic DWA on the same path), all three inside the same RuntimeCore, so the pose estimator,
 safety supervisor and kinematics are identical. Prints a table of success, time, path length,
-minimum clearance and pose error (RMS, max) per scenario and planner, or one JSON object.
-Deterministic apart from the wall-clock column.
+minimum clearance, pose error (RMS, max), replans and safety stop events per scenario and
+planner, or one JSON object; below it, per planner, the stop events and the minimum clearance
+over the static scenarios (no moving obstacle), where a well-tuned planner never triggers its
+own protective stop. Deterministic apart from the wall-clock column.
 """
 
 from __future__ import annotations
@@ -61,13 +63,19 @@ def bench(scenarios, planners, config=None, overrides=(), progress=None) -> dict
                    "clear_m": round(s.min_clearance_m, 3), "pose_rms_m": round(ex["pose_rms_m"], 3),
                    "pose_max_m": round(ex["pose_max_m"], 3), "replans": s.replans, "stops": s.stop_events,
                    "end": ex["end"], "collision": s.collision, "localization": ex["localization"],
+                   "static": not scn.dynamic,
                    "wall_s": round(time.perf_counter() - w, 2)}
             rows.append(row)
             if progress is not None:
                 progress(row)
     totals = {p: f"{sum(r['ok'] for r in rows if r['planner'] == p)}/{sum(r['planner'] == p for r in rows)}"
               for p in planners}
-    return {"rows": rows, "success": totals}
+    static = {}
+    for p in planners:
+        mine = [r for r in rows if r["planner"] == p and r["static"]]
+        static[p] = {"scenarios": len(mine), "stop_events": sum(r["stops"] for r in mine),
+                     "min_clearance_m": min((r["clear_m"] for r in mine), default=None)}
+    return {"rows": rows, "success": totals, "static": static}
 
 
 def format_table(result: dict) -> str:
@@ -77,6 +85,10 @@ def format_table(result: dict) -> str:
     lines = [" | ".join(v.ljust(widths[k]) for k, v in enumerate(row)) for row in cells]
     lines.insert(1, "-+-".join("-" * w for w in widths))
     lines.append("success: " + ", ".join(f"{p} {v}" for p, v in result["success"].items()))
+    parts = [f"{p} {v['stop_events']} stops, min clearance {_fmt(v['min_clearance_m'])} m"
+             for p, v in result.get("static", {}).items() if v["scenarios"]]
+    if parts:
+        lines.append("static scenarios: " + "; ".join(parts))
     return "\n".join(lines)
 
 
