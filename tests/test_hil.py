@@ -14,6 +14,7 @@ import jsonschema
 import pytest
 from mcap.reader import make_reader
 
+from agv_runtime.control.safety import StopReason
 from agv_runtime.planning.map_io import load_map
 from agv_runtime.recorder import CHANNELS
 from agv_runtime.runtime import tick_record as tr
@@ -66,6 +67,7 @@ def test_hil_reaches_goal_and_the_log_replays_exactly(tmp_path):
     core = RuntimeCore(cfg, load_map(scn.map_path))
     mount = MountPose.from_config(cfg.lidar)
     jobs = {}
+    obstacle_stops = 0
     ticks.sort(key=lambda r: r.tick)
     for rec in ticks:
         for d in rec.delivered:
@@ -80,7 +82,10 @@ def test_hil_reaches_goal_and_the_log_replays_exactly(tmp_path):
         if out.plan_job is not None:
             jobs[out.plan_job.job_id] = out.plan_job
         assert tr.first_difference(rec.result, tr.TickResult.of(out)) is None, f"tick {rec.tick}"
+        obstacle_stops += StopReason.OBSTACLE in out.safety.reasons
     assert any(r.delivered for r in ticks) and any(r.result.command[0] > 0.3 for r in ticks)
+    # The planner passes the post with its own margin: the protective stop never fires.
+    assert obstacle_stops == 0
 
     # The operator's tool on the same log: `agv replay` re-decodes the telegrams and the CAN
     # frames itself (no recorded odometry), takes the config from the log, and matches exactly.

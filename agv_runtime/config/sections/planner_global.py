@@ -10,10 +10,14 @@ from agv_runtime.config.loader import spec
 
 @dataclass(frozen=True)
 class GlobalPlannerConfig:
-    risk_alpha: float = spec(1.0, ge=0.0, doc="alpha of R(n) = alpha / r^2, r in cells")
+    # Defaults for 0.05 m cells, chosen with agv bench-nav (README "planner.global"): alpha = 20
+    # keeps paths off walls and centred in doors and aisles (alpha = 1 only weighs the last few
+    # cells); eps = 0.8 keeps the key-point test at sqrt(alpha / eps) = 5 cells from the C-space,
+    # as alpha = 1, eps = 0.05 had it (4.5), so key points stay sparse in 1.2 m aisles.
+    risk_alpha: float = spec(20.0, ge=0.0, doc="alpha of R(n) = alpha / r^2, r in cells")
     risk_mode: Literal["accumulated", "paper"] = spec(
         "accumulated", doc="accumulated: entering a cell costs 1 + R; paper: R only in F"
     )
-    key_point_eps: float = spec(0.05, gt=0.0, doc="eps of the key-point line test: segment cells need R < eps")
+    key_point_eps: float = spec(0.8, gt=0.0, doc="eps of the key-point line test: segment cells need R < eps")
     unknown_is_obstacle: bool = spec(True, doc="treat unknown map cells as obstacles")
     risk_cutoff: Optional[float] = spec(None, gt=0.0, doc="R = 0 beyond this distance (m); null = no cutoff")

@@ -83,7 +83,7 @@ class LocalPlannerConfig:
     )
     near_field_range: float = spec(1.0, gt=0.0, doc="range (m) of the near-field disk check")
     safety_margin: float = spec(
-        0.05,
+        0.10,
         ge=0.0,
         doc="margin (m) clearance_limit and near_field keep outside the safety stop zone (respect_stop_zone) "
         "or around the robot disk (without it)",
