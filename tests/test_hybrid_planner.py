@@ -141,6 +141,14 @@ def test_config_validation():
     cfg = load_config(None, ["planner.local.r_win_min=0.2", "planner.local.r_win_init=1"])
     with pytest.raises(ConfigError, match="planner.local.r_win_min"):
         HybridPlanner(World.box(4.0, 4.0).grid(), cfg)
+    # The near-field check must reach beyond the stop zone plus the planner's margin
+    # (0.25 + 0.05 + 0.1 = 0.4 m disk, 0.15 + 0.1 = 0.25 m stand-off); a wider zone needs more.
+    HybridPlanner(World.box(4.0, 4.0).grid(), load_config(None, ["planner.local.near_field_range=0.7"]))
+    for bad, need in ((["planner.local.near_field_range=0.6"], "0.65"), (["safety.stop_distance=0.6"], "1.1")):
+        with pytest.raises(ConfigError, match=rf"planner.local.near_field_range: .*stand-off \({need} m"):
+            HybridPlanner(World.box(4.0, 4.0).grid(), load_config(None, bad))
+    HybridPlanner(World.box(4.0, 4.0).grid(), load_config(None, ["planner.local.near_field_range=0.6",
+                                                                  "planner.local.near_field=false"]))
     d = load_config(None).planner.local  # the paper's simulation values
     assert (d.k_gt, d.k_smo, d.k_saf, d.k_v, d.k_omega) == (0.6, 0.3, 0.1, 1.0, 1.0)
 

@@ -167,7 +167,9 @@ class HybridPlanner:
     ``grid``: the map; ``cfg``: the whole :class:`~agv_runtime.config.Config` (``robot``,
     ``control.period``, ``planner.global``, ``planner.local``). ``global_planner``: an already
     built ``GlobalPlanner`` for this grid (optional; built lazily on the first plan otherwise).
-    Raises :class:`ConfigError` when ``planner.local.r_win_min`` is not above ``robot.radius``.
+    Raises :class:`ConfigError` when ``planner.local.r_win_min`` is not above ``robot.radius``, or
+    when ``planner.local.near_field_range`` does not reach beyond the clearance disk and stand-off
+    (derived from the safety stop zone, see :func:`~agv_runtime.planning.clearance.clearance_margins`).
     """
 
     def __init__(self, grid: GridMap, cfg: Any, global_planner: Any = None):
@@ -181,6 +183,13 @@ class HybridPlanner:
         self.replan_cfg = local.replan
         self.period = float(cfg.control.period)
         self.local = AdaptiveWindowPlanner(local, cfg.robot, self.period, cfg.safety)
+        m = self.local.margins
+        if local.near_field and not local.near_field_range > m.radius + m.standoff:
+            # The near-field check must see beyond the zone it keeps the robot out of.
+            raise ConfigError("planner.local.near_field_range",
+                              f"expected > the clearance disk plus stand-off ({m.radius + m.standoff:.3g} m: "
+                              "robot.radius, safety.lateral_margin, safety.stop_distance, planner.local.safety_margin), "
+                              f"got {local.near_field_range}")
         self._global = global_planner
         self._lock = threading.Lock()
         self._pending_plan: Any = None
