@@ -145,14 +145,20 @@ def test_bring_up_sends_exactly_these_frames(profile, expected, master):
     async def body():
         async with Rig(profile) as rig:
             await rig.start(run=False)
-            sent = [f for f in rig.frames() if f[0] in master]
             want = _expected(expected)
+
+            # The sniffer runs on its own thread: let it catch up with the last request first.
+            def master_frames():
+                return [f for f in rig.frames() if f[0] in master]
+
+            await until(lambda: len(master_frames()) >= len(want))
+            sent = master_frames()
             if profile == "cia402":
                 sent = sent[: len(want)]  # node 2 follows with the same sequence on 0x602
             assert sent == want
             # The drive's answers confirm each step: write OK, and the statusword walks SOD 0x0640 ->
             # RTSO 0x0621 -> SO 0x0633 -> OE 0x1637 (bits: remote, target reached, voltage enabled, zero speed).
-            # The sniffer runs on its own thread: wait until it has seen the last statusword reply.
+            # Likewise for the drive's last statusword reply.
             def statuswords():
                 return [d for c, d in rig.frames(0x581) if d[:4] == h("4B 41 60 00")]
 
