@@ -1,7 +1,12 @@
 """MCAP recorder: a writer thread behind a bounded queue, small chunks, rotation, fail-safe.
 
-The control loop calls ``record_*`` methods; each only puts a small tuple on a bounded queue
-(never blocks; when full the message is dropped and counted per topic). The replay inputs
+The control loop calls ``record_*`` methods; each only appends a small tuple to a bounded queue
+(never blocks; when full the message is dropped and counted per topic). Values are handed over
+as they are (they must not be changed afterwards) and turned into JSON on the writer thread.
+With ``wake_per_message=False`` (the runtime) a message does not wake the writer: the loop calls
+:meth:`McapRecorder.kick` once per tick, after its timed work, so the writer's encoding never
+competes with a tick for the GIL (the writer also wakes every ``chunk_max_age / 2``, at most
+0.1 s, on its own). The replay inputs
 (:data:`~agv_runtime.recorder.channels.ESSENTIAL_TOPICS`: ``/runtime/tick``, raw telegrams and
 received CAN frames) may use ``recorder.essential_reserve`` more entries beyond
 ``recorder.queue_size``, so a burst of other messages never costs replay its inputs. The writer thread turns values
@@ -20,11 +25,11 @@ No method of this class raises into the caller after construction.
 
 from __future__ import annotations
 
+import collections
 import enum
 import errno
 import logging
 import os
-import queue
 import shutil
 import threading
 import time
@@ -87,6 +92,8 @@ class McapRecorder:
     writer uses it for chunk age and rotation. ``wall_clock`` (Unix s) is read once to map
     stamps to MCAP log times; the offset is stored in each file's ``clock`` metadata.
     ``opener(path)`` and ``disk_free(dir)`` exist so tests can inject a failing disk.
+    ``wake_per_message``: wake the writer on every message (default), or only on :meth:`kick`
+    and its own poll (the control loop: one wake-up per tick, after the tick).
     """
 
     def __init__(
@@ -101,6 +108,7 @@ class McapRecorder:
         opener: Optional[Callable[[Path], IO[bytes]]] = None,
         disk_free: Callable[[Path], int] = _default_disk_free,
         metadata: Optional[dict[str, str]] = None,
+        wake_per_message: bool = True,
     ):
         self.cfg = cfg
         self.directory = Path(directory)
@@ -113,8 +121,11 @@ class McapRecorder:
         self._disk_free = disk_free
         self._metadata = dict(metadata or {})
         # Unbounded container, bounded by _put: queue_size for everything, plus
-        # essential_reserve for the replay inputs.
-        self._queue: queue.Queue = queue.Queue()
+        # essential_reserve for the replay inputs. A deque: append/popleft are atomic and,
+        # unlike queue.Queue, take no lock and notify no one.
+        self._queue: collections.deque = collections.deque()
+        self._wake = threading.Event()
+        self.wake_per_message = bool(wake_per_message)
         self._limit = int(cfg.queue_size)
         self._essential_limit = int(cfg.queue_size) + int(getattr(cfg, "essential_reserve", 0))
         self.dropped_by_topic: dict[str, int] = {}
@@ -153,13 +164,8 @@ class McapRecorder:
         self._accepting = False
         if self._thread is not None:
             deadline = time.monotonic() + timeout
-            while self._thread.is_alive():
-                try:
-                    self._queue.put(_STOP, timeout=0.05)
-                    break
-                except queue.Full:
-                    if time.monotonic() > deadline:
-                        break
+            self._queue.append(_STOP)
+            self._wake.set()
             self._thread.join(max(0.0, deadline - time.monotonic()))
             if self._thread.is_alive():
                 _log.warning("MCAP writer did not finish within %.1f s", timeout)
@@ -172,22 +178,29 @@ class McapRecorder:
         current = str(self.files[-1]) if self.files else None
         return RecorderStatus(self._state, current, len(self.files), self.messages, self.dropped,
                               self.encode_errors, self._bytes_done, self._error,
-                              tuple(sorted(self.dropped_by_topic.items())), self._queue.qsize())
+                              tuple(sorted(self.dropped_by_topic.items())), len(self._queue))
 
     @property
     def recording(self) -> bool:
         return self._accepting
 
     # ---- what the loop calls (cheap, never raises, never blocks) -----------------------------
+    def kick(self) -> None:
+        """Wake the writer now (the loop calls it once per tick with ``wake_per_message=False``)."""
+        if self._queue:
+            self._wake.set()
+
     def _put(self, topic: str, stamp: float, builder: Callable[..., dict], *args: Any) -> bool:
         if not self._accepting:
             return False
         try:
             limit = self._essential_limit if topic in ESSENTIAL_TOPICS else self._limit
-            if self._queue.qsize() >= limit:
+            if len(self._queue) >= limit:
                 self._drop(topic)
                 return False
-            self._queue.put_nowait((topic, stamp, builder, args))
+            self._queue.append((topic, stamp, builder, args))
+            if self.wake_per_message:
+                self._wake.set()
             return True
         except Exception:  # never into the loop
             self._drop(topic)
@@ -208,8 +221,10 @@ class McapRecorder:
         topic = "/can/rx" if direction == "rx" else "/can/tx"
         return self._put(topic, stamp, _can, direction, msg, stamp, seq)
 
-    def record_tick(self, body: dict, stamp: float) -> bool:
-        """``/runtime/tick``: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`."""
+    def record_tick(self, body: dict | Callable[[], dict], stamp: float) -> bool:
+        """``/runtime/tick``: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`, or a
+        callable returning it, called on the writer thread (the loop hands over its immutable
+        inputs and outputs and builds nothing)."""
         return self._put("/runtime/tick", stamp, _tick, body)
 
     def record_scan(self, scan: Any) -> bool:
@@ -259,28 +274,24 @@ class McapRecorder:
             self.directory.mkdir(parents=True, exist_ok=True)
             self._check_disk(force=True)
             self._open_file()
-            while True:
-                try:
-                    item = self._queue.get(timeout=poll)
-                except queue.Empty:
-                    item = None
-                if item is _STOP:
-                    break
-                if item is not None:
-                    self._write(item)
-                    # Drain what is already queued before the housekeeping below.
-                    for _ in range(512):
-                        try:
-                            item = self._queue.get_nowait()
-                        except queue.Empty:
-                            item = None
-                            break
-                        if item is _STOP:
-                            break
-                        self._write(item)
-                    if item is _STOP:
+            stop = False
+            while not stop:
+                self._wake.wait(poll)
+                self._wake.clear()  # before draining: a message appended meanwhile wakes us again
+                # Drain in batches, housekeeping (chunk age, rotation, disk) between them.
+                for _ in range(512):
+                    try:
+                        item = self._queue.popleft()
+                    except IndexError:
                         break
-                self._housekeeping()
+                    if item is _STOP:
+                        stop = True
+                        break
+                    self._write(item)
+                else:
+                    self._wake.set()  # more queued: go round again at once
+                if not stop:
+                    self._housekeeping()
             self._finish_file()
         except Exception as exc:  # any I/O problem: stop recording, never raise
             self._fail(exc)
@@ -413,11 +424,7 @@ class McapRecorder:
             except Exception:
                 pass
         # Empty the queue so producers see no backlog and memory is released.
-        try:
-            while True:
-                self._queue.get_nowait()
-        except queue.Empty:
-            pass
+        self._queue.clear()
         _log.error("MCAP %s", reason)
         if self._on_alarm is not None:
             try:
@@ -436,7 +443,7 @@ def _can(t_ns, direction, msg, stamp, seq):
 
 
 def _tick(t_ns, body):
-    return msgs.runtime_tick(body, t_ns)
+    return msgs.runtime_tick(body() if callable(body) else body, t_ns)
 
 
 def _scan(t_ns, scan):

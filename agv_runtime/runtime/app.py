@@ -34,6 +34,7 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import contextlib
+import functools
 import logging
 import math
 import os
@@ -233,7 +234,8 @@ class RuntimeApp:
         meta = {"config_period": str(cfg.control.period), "map": self.grid.name,
                 **config_metadata(cfg, self.grid), **self._run_metadata}
         self.recorder = McapRecorder(cfg.recorder, resolve_path(cfg, cfg.recorder.dir), robot_id=cfg.telemetry.robot_id,
-                                     clock=self.clock, on_alarm=self._recorder_alarm(loop), metadata=meta)
+                                     clock=self.clock, on_alarm=self._recorder_alarm(loop), metadata=meta,
+                                     wake_per_message=False)
         self.recorder.start()
         if cfg.recorder.enabled:
             self.recorder.set_map(self.grid, self.clock())
@@ -271,7 +273,8 @@ class RuntimeApp:
                     "uptime_ticks": self.tick_index}
 
         tel = Telemetry(cfg.telemetry, base_dir=cfg.base_dir, goal_validator=map_goal_validator(grid, cspace),
-                        info=info, clock=self.clock, initial_pose_parser=pose_parser, background=True)
+                        info=info, clock=self.clock, initial_pose_parser=pose_parser, background=True,
+                        wake_per_message=False)
         try:
             tel.open(loop)
         except TelemetryError as exc:
@@ -415,6 +418,11 @@ class RuntimeApp:
             self._after_tick(inp, out, scan_age, woke, sched.overrun_streak)
             done = self.clock()
             timing = sched.complete(woke, done)
+            # The recorder's and the publisher's threads encode and send what this tick handed
+            # them now, between ticks: woken during the tick they would take the GIL from it.
+            self.recorder.kick()
+            if self.telemetry is not None:
+                self.telemetry.kick()
             self.stats.add(timing, scan_age)
             self._prev_timing = timing
             self._report(inp, out, timing, scan_age)
@@ -492,9 +500,9 @@ class RuntimeApp:
         if out.plan_job is not None:
             self._start_plan(out.plan_job)
         scan_ref = None if frame is None else tick_record.ScanRef(latest.seq, float(scan.stamp), float(frame.received_at))
-        rec = tick_record.make_record(self.tick_index, inp, out, scan=scan_ref,
-                                      odometry_can_rx_seq=self._rx_seq - 1, delivered=delivered)
-        self.recorder.record_tick(tick_record.encode(rec), now)
+        # Built and encoded on the writer thread from the tick's immutable inputs and outputs.
+        self.recorder.record_tick(functools.partial(_tick_body, self.tick_index, inp, out, scan_ref,
+                                                    self._rx_seq - 1, tuple(delivered)), now)
         scan_age = None if scan is None else now - scan.stamp
         return inp, scan_age, out
 
@@ -570,34 +578,24 @@ class RuntimeApp:
                 log.error("tick observer failed: %s", exc)
 
     def _publish(self, tel, inp: TickInputs, out: TickOutput, loop_fig: dict, new_scan: bool, now: float) -> None:
-        from agv_runtime.telemetry.payloads import health_fields, state_payload
-
-        d = out.diagnostics
-        pose = out.pose.pose if out.pose is not None else Pose2D(math.nan, math.nan, math.nan)
         goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
-        extra = {"planner_status": None if d is None else d.status,
-                 "measured": None if out.pose is None else {"v": out.pose.v, "omega": out.pose.omega},
-                 "loop": loop_fig,
-                 "localization": out.localization or None}
-        if out.pose is None:
-            state = state_payload(tel.robot_id, out.now, time.time(), Pose2D(0.0, 0.0, 0.0), out.command, out.mode,
-                                  health_fields(out.safety), None, goal, None, extra)
-            state["pose"] = None
-        else:
-            state = state_payload(tel.robot_id, out.now, time.time(), pose, out.command, out.mode,
-                                  health_fields(out.safety), None if d is None or d.subgoal_index < 0 else d.subgoal_index,
-                                  goal, out.pose.confidence, extra)
-        tel.publish_state(state)
+        # The payloads are built on the publisher thread; the tick hands over immutable values.
+        tel.publish_state(functools.partial(_state_body, tel.robot_id, out, time.time(), loop_fig))
         if new_scan:
             tel.publish_scan(inp.scan)
         if self._plan_path is not None:
             tel.publish_path(self._plan_path[0], self._plan_path[1], out.now, goal)
         if now - self._last_diag_at >= self.cfg.telemetry.diagnostics_period:
             self._last_diag_at = now
-            tel.publish_diagnostics(self.diagnostics(), out.now)
+            tel.publish_diagnostics(self._diagnostics_snapshot(), out.now)
 
     def diagnostics(self) -> dict:
         """The runtime's report (loop timing, devices, recorder, counters), JSON-ready."""
+        return self._diagnostics_snapshot()()
+
+    def _diagnostics_snapshot(self) -> Callable[[], dict]:
+        """The state :meth:`diagnostics` reports, copied now (cheap, on the loop thread); the
+        returned callable builds the report (percentiles, JSON-ready dict) on any thread."""
         lidar_stats = None
         if self.lidar is not None:
             s = self.lidar.stats
@@ -609,17 +607,20 @@ class RuntimeApp:
             drives = {"state": self.drives.state, "healthy": self.drives.healthy,
                       "fault": None if f is None else f.message, "error_frames": self.drives.error_frames}
         c = self.counters
-        return {
-            "loop": self.stats.summary(),
-            "lidar": lidar_stats,
-            "drives": drives,
-            "recorder": None if self.recorder is None else self.recorder.status.as_dict(),
-            "counters": {"telegrams": c.telegrams, "can_rx": c.can_rx, "can_tx": c.can_tx,
-                         "plans_started": c.plans_started, "plans_delivered": c.plans_delivered,
-                         "replans": c.replans, "stop_events": c.stop_events, "commands": c.commands,
-                         "drive_start_attempts": c.drive_start_attempts, "watchdog_pings": c.watchdog_pings},
-            "mode": None if self.last_output is None else self.last_output.mode,
-        }
+        counters = {"telegrams": c.telegrams, "can_rx": c.can_rx, "can_tx": c.can_tx,
+                    "plans_started": c.plans_started, "plans_delivered": c.plans_delivered,
+                    "replans": c.replans, "stop_events": c.stop_events, "commands": c.commands,
+                    "drive_start_attempts": c.drive_start_attempts, "watchdog_pings": c.watchdog_pings}
+        stats = self.stats.snapshot()
+        recorder = None if self.recorder is None else self.recorder.status
+        mode = None if self.last_output is None else self.last_output.mode
+
+        def build() -> dict:
+            return {"loop": stats.summary(), "lidar": lidar_stats, "drives": drives,
+                    "recorder": None if recorder is None else recorder.as_dict(),
+                    "counters": counters, "mode": mode}
+
+        return build
 
     def _notify(self, out: TickOutput, overrun_streak: int, now: float) -> None:
         n = self.notifier
@@ -651,6 +652,33 @@ class RuntimeApp:
     def _status(self, text: str) -> None:
         self._last_status = text
         self.notifier.status(text)
+
+
+def _tick_body(index: int, inp: TickInputs, out: TickOutput, scan_ref, can_rx_seq: int,
+               delivered: tuple) -> dict:
+    """The ``/runtime/tick`` body of one tick (run on the recorder's writer thread)."""
+    rec = tick_record.make_record(index, inp, out, scan=scan_ref, odometry_can_rx_seq=can_rx_seq, delivered=delivered)
+    return tick_record.encode(rec)
+
+
+def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict) -> dict:
+    """The ``agv/<id>/state`` payload of one tick (run on the telemetry publisher thread)."""
+    from agv_runtime.telemetry.payloads import health_fields, state_payload
+
+    d = out.diagnostics
+    goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
+    extra = {"planner_status": None if d is None else d.status,
+             "measured": None if out.pose is None else {"v": out.pose.v, "omega": out.pose.omega},
+             "loop": loop_fig,
+             "localization": out.localization or None}
+    if out.pose is None:
+        state = state_payload(robot_id, out.now, wall_time, Pose2D(0.0, 0.0, 0.0), out.command, out.mode,
+                              health_fields(out.safety), None, goal, None, extra)
+        state["pose"] = None
+        return state
+    return state_payload(robot_id, out.now, wall_time, out.pose.pose, out.command, out.mode,
+                         health_fields(out.safety), None if d is None or d.subgoal_index < 0 else d.subgoal_index,
+                         goal, out.pose.confidence, extra)
 
 
 async def run_app(cfg: Config, **kw) -> int:

@@ -134,6 +134,13 @@ class TimingStats:
         self.skipped += timing.skipped
         self.max_overrun_streak = max(self.max_overrun_streak, timing.overrun_streak)
 
+    def snapshot(self) -> "TimingStats":
+        """A copy (for building a :meth:`summary` on another thread)."""
+        c = TimingStats.__new__(TimingStats)
+        c.__dict__.update(self.__dict__)
+        c._jitter, c._compute, c._scan_age = self._jitter.copy(), self._compute.copy(), self._scan_age.copy()
+        return c
+
     def summary(self) -> dict:
         """Figures in milliseconds (p50/p99/max over the window) and counters; JSON-ready."""
         n = min(self._n, self.capacity)

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import functools
 import json
 import logging
 import threading
@@ -84,6 +85,7 @@ class Telemetry:
         wall_clock: Callable[[], float] = time.time,
         initial_pose_parser: Optional[Callable[[bytes], Any]] = None,
         background: bool = False,
+        wake_per_message: bool = True,
     ):
         self.cfg = cfg
         self.robot_id = cfg.robot_id
@@ -94,7 +96,11 @@ class Telemetry:
         self._pose_parser = initial_pose_parser
         # background: puts (JSON encoding + Zenoh) run on a publisher thread; the caller only
         # appends to a bounded buffer (oldest dropped), so the control loop never waits on Zenoh.
+        # Payloads may be handed over as zero-argument callables, built on that thread too.
+        # wake_per_message=False: the publisher wakes on kick() (the loop: once per tick, after
+        # its timed work) or every 0.1 s, never in the middle of a tick.
         self._background = background
+        self.wake_per_message = bool(wake_per_message)
         self._outbox: collections.deque = collections.deque(maxlen=256)
         self._wake = threading.Event()
         self._pub_thread: Optional[threading.Thread] = None
@@ -210,22 +216,30 @@ class Telemetry:
         return self._session is not None and not self._closed
 
     # ---- publishing (from the loop; never raises) ----------------------------------------------
-    def _put(self, name: str, body: Mapping[str, Any]) -> bool:
+    def kick(self) -> None:
+        """Wake the publisher thread now (with ``wake_per_message=False``)."""
+        if self._outbox:
+            self._wake.set()
+
+    def _put(self, name: str, body: Mapping[str, Any] | Callable[[], Mapping[str, Any]]) -> bool:
         if self._background and threading.current_thread() is not self._pub_thread:
             if self._closed or name not in self._pubs:
                 return False
             if len(self._outbox) == self._outbox.maxlen:
                 self.outbox_dropped += 1
             self._outbox.append((name, body))
-            self._wake.set()
+            if self.wake_per_message:
+                self._wake.set()
             return True
         return self._send(name, body)
 
-    def _send(self, name: str, body: Mapping[str, Any]) -> bool:
+    def _send(self, name: str, body: Mapping[str, Any] | Callable[[], Mapping[str, Any]]) -> bool:
         pub = self._pubs.get(name)
         if pub is None or self._closed:
             return False
         try:
+            if callable(body):
+                body = body()
             pub.put(json.dumps(body, separators=(",", ":"), allow_nan=False))
             self.published += 1
             return True
@@ -235,8 +249,9 @@ class Telemetry:
                 _log.warning("Zenoh publish on %s/%s failed: %s", self.prefix, name, exc)
             return False
 
-    def publish_state(self, state: Mapping[str, Any]) -> bool:
-        """Every tick; build ``state`` with :func:`payloads.state_payload`."""
+    def publish_state(self, state: Mapping[str, Any] | Callable[[], Mapping[str, Any]]) -> bool:
+        """Every tick; build ``state`` with :func:`payloads.state_payload` (or pass a callable
+        that does, run on the publisher thread in background mode)."""
         return self._put("state", state)
 
     def publish_scan(self, scan: Any) -> bool:
@@ -244,7 +259,7 @@ class Telemetry:
         self._scan_count += 1
         if (self._scan_count - 1) % self.cfg.scan_decimation:
             return False
-        return self._put("scan", payloads.scan_payload(self.robot_id, scan, self.cfg.scan_beam_step))
+        return self._put("scan", functools.partial(payloads.scan_payload, self.robot_id, scan, self.cfg.scan_beam_step))
 
     def publish_path(self, path_xy: Any, key_points_xy: Any, stamp: float, goal: Any = None,
                      force: bool = False) -> bool:
@@ -254,16 +269,22 @@ class Telemetry:
         key = path.tobytes() + b"|" + keys.tobytes() + repr(goal).encode()
         if not force and key == self._last_path_key:
             return False
-        ok = self._put("path", payloads.path_payload(self.robot_id, stamp, path, keys, goal))
+        ok = self._put("path", functools.partial(payloads.path_payload, self.robot_id, stamp, path, keys, goal))
         if ok:
             self._last_path_key = key
         return ok
 
-    def publish_diagnostics(self, body: Mapping[str, Any], now: float) -> bool:
-        """Publishes at most once per ``diagnostics_period`` of ``now`` (loop clock, s)."""
+    def publish_diagnostics(self, body: Mapping[str, Any] | Callable[[], Mapping[str, Any]], now: float) -> bool:
+        """Publishes at most once per ``diagnostics_period`` of ``now`` (loop clock, s). ``body``
+        may be a callable (run on the publisher thread in background mode)."""
         if self._last_diag is not None and now - self._last_diag < self.cfg.diagnostics_period:
             return False
-        ok = self._put("diagnostics", payloads.diagnostics_payload(self.robot_id, now, body))
+        robot_id = self.robot_id
+
+        def build() -> dict:
+            return payloads.diagnostics_payload(robot_id, now, body() if callable(body) else body)
+
+        ok = self._put("diagnostics", build)
         if ok:
             self._last_diag = now
         return ok
