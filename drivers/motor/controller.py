@@ -1,8 +1,9 @@
 """DriveController: the two wheel drives over CANopen CiA 402 profile velocity (asyncio shell).
 
 Threads: python-can's Notifier thread receives every frame and hands it, stamped with the
-injected monotonic ``clock``, to the event loop (``call_soon_threadsafe``); all controller state
-lives on the loop thread. SDO transfers use canopen's blocking client in worker threads
+injected monotonic ``clock``, to the event loop through an inbox that wakes the loop once per
+burst (one ``call_soon_threadsafe`` for the two drives' TPDOs of a period, not one per frame);
+all controller state lives on the loop thread. SDO transfers use canopen's blocking client in worker threads
 (``asyncio.to_thread``), serialised per node; they happen only during bring-up, recovery and
 stop. The per-period path, :meth:`DriveController.command_wheels` (one RPDO per node out) and the
 TPDO decode in, never blocks.
@@ -16,7 +17,9 @@ recovery is a full re-init that never resumes the old target (can_drive.md §1.3
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -136,6 +139,10 @@ class DriveController:
         self._on_frame = on_frame
         self._on_event = on_event
         self._loop: Optional[asyncio.AbstractEventLoop] = None
+        self._loop_thread: Optional[int] = None
+        # Notifier thread -> loop: (callable, args) in arrival order; one wake-up per burst.
+        self._inbox: collections.deque = collections.deque()
+        self._inbox_scheduled = False
         self._network: Optional[_Network] = None
         self._notifier: Optional[can.Notifier] = None
         self._nodes: list[_Node] = []
@@ -173,6 +180,7 @@ class DriveController:
     async def start(self) -> None:
         """Open the bus and bring every drive to Operation enabled; raises :class:`DriveError`."""
         self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
         self._state = "starting"
         if self._bus is None:
             try:
@@ -466,30 +474,47 @@ class DriveController:
         if self._on_frame is None or self._loop is None:
             return
         try:
-            self._loop.call_soon_threadsafe(self._on_frame, "tx", msg)
+            if threading.get_ident() == self._loop_thread:
+                # Sent from the loop (RPDOs, heartbeat): no self-pipe write, no wake-up.
+                self._loop.call_soon(self._on_frame, "tx", msg)
+            else:  # SDO worker threads
+                self._loop.call_soon_threadsafe(self._on_frame, "tx", msg)
         except RuntimeError:  # loop closed
             pass
 
     # ------------------------------------------------------------------ receive
     def _from_notifier(self, msg: can.Message) -> None:
-        t = self._clock()
-        loop = self._loop
-        if loop is None:
-            return
-        try:
-            loop.call_soon_threadsafe(self._on_rx, msg, t)
-        except RuntimeError:  # loop closed while the notifier still runs
-            pass
+        self._to_loop(self._on_rx, msg, self._clock())
 
     def _from_notifier_error(self, exc: Exception) -> None:
         t = self._clock()
-        if self._loop is not None:
+        self._to_loop(self._report, DriveFault(FaultKind.BUS_ERROR, None, f"CAN receive failed: {exc}", t))
+
+    def _to_loop(self, fn, *args) -> None:
+        """Notifier thread: queue ``fn(*args)`` for the loop thread, in order. The loop is woken
+        (``call_soon_threadsafe``) only when no drain is pending already."""
+        loop = self._loop
+        if loop is None:
+            return
+        self._inbox.append((fn, args))
+        if not self._inbox_scheduled:
+            self._inbox_scheduled = True
             try:
-                self._loop.call_soon_threadsafe(
-                    self._report, DriveFault(FaultKind.BUS_ERROR, None, f"CAN receive failed: {exc}", t)
-                )
-            except RuntimeError:
-                pass
+                loop.call_soon_threadsafe(self._drain_inbox)
+            except RuntimeError:  # loop closed while the notifier still runs
+                self._inbox.clear()
+
+    def _drain_inbox(self) -> None:
+        # Cleared before draining: a frame appended from now on schedules another drain.
+        self._inbox_scheduled = False
+        inbox = self._inbox
+        while inbox:
+            fn, args = inbox.popleft()
+            try:
+                fn(*args)
+            except Exception as exc:  # as asyncio would for a callback of its own
+                self._loop.call_exception_handler({"message": f"drive controller: {fn.__name__} failed",
+                                                   "exception": exc})
 
     def _on_rx(self, msg: can.Message, t: float) -> None:
         if self._closed:
