@@ -283,6 +283,11 @@ def to_jsonable(value: Any) -> Any:
     return str(value)
 
 
+# One encoder for every message: json.dumps with non-default options builds a new JSONEncoder
+# per call. Same output as json.dumps(message, separators=(",", ":"), allow_nan=False).
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 def encode(message: dict) -> bytes:
     """Compact UTF-8 JSON; refuses NaN/inf so every payload stays valid JSON."""
-    return json.dumps(message, separators=(",", ":"), allow_nan=False).encode("utf-8")
+    return _ENCODER.encode(message).encode("utf-8")

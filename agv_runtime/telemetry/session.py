@@ -61,6 +61,10 @@ _log = logging.getLogger(__name__)
 InfoSource = Union[Mapping[str, Any], Callable[[], Mapping[str, Any]]]
 
 
+# Reused: json.dumps with options builds a new encoder per call (same output).
+_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
+
+
 class TelemetryError(RuntimeError):
     """The Zenoh session could not be opened (bad endpoint, port in use...): one line."""
 
@@ -240,7 +244,7 @@ class Telemetry:
         try:
             if callable(body):
                 body = body()
-            pub.put(json.dumps(body, separators=(",", ":"), allow_nan=False))
+            pub.put(_ENCODER.encode(body))
             self.published += 1
             return True
         except Exception as exc:

@@ -274,8 +274,11 @@ class Lms111Client:
                     limit = self.cfg.stream_timeout if self._stale else self.cfg.stale_periods * period
                     timeout = max(0.0, limit - (self.clock() - self._last_scan_at))
                 try:
-                    data = await asyncio.wait_for(reader.read(_READ_SIZE), timeout)
-                except asyncio.TimeoutError:
+                    # asyncio.timeout, not wait_for: wait_for wraps every read in a new Task
+                    # (50 reads/s at 50 Hz); timeout() only arms a timer handle.
+                    async with asyncio.timeout(timeout):
+                        data = await reader.read(_READ_SIZE)
+                except TimeoutError:
                     if not self._monitoring:
                         continue
                     if not self._stale:
