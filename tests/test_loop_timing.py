@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import time
 
 import pytest
 
@@ -110,3 +111,26 @@ def test_sleep_until_uses_the_given_clock():
 
     elapsed = asyncio.run(main())
     assert elapsed >= 0.015
+
+
+def test_precise_sleep_never_returns_before_the_deadline():
+    # The asyncio part ends `precise` early, time.sleep does the rest: clock() >= deadline on return.
+    async def main():
+        late = []
+        for k in range(5):
+            deadline = time.monotonic() + 0.003 + 0.002 * k
+            await sleep_until(deadline, time.monotonic, precise=0.001)
+            late.append(time.monotonic() - deadline)
+        return late
+
+    assert all(x >= 0.0 for x in asyncio.run(main()))
+
+
+def test_precise_sleep_with_a_stopped_clock_is_bounded():
+    # A simulated clock that does not move: the blocking part sleeps at most `precise` s.
+    async def main():
+        t0 = time.monotonic()
+        await sleep_until(100.0005, lambda: 100.0, precise=0.001)
+        return time.monotonic() - t0
+
+    assert asyncio.run(main()) < 0.5

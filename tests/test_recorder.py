@@ -451,3 +451,31 @@ def test_empty_plan_deletes_the_path_entities():
     body = msgs.plan_scene(np.zeros((0, 2)), None, 5)
     jsonschema.validate(body, schema_json("foxglove.SceneUpdate"))
     assert body["entities"] == [] and {d["id"] for d in body["deletions"]} == {"global_path", "key_points"}
+
+
+def test_kicked_recorder_writes_everything_in_order_and_a_lazy_tick_body(tmp_path: Path):
+    # wake_per_message=False (the runtime): nothing wakes the writer but kick() and its poll;
+    # every message still lands, in order, and a callable /runtime/tick body is built by it.
+    rec = McapRecorder(cfg(), tmp_path, wake_per_message=False)
+    rec.start()
+    built = []
+
+    def body():
+        built.append(threading.current_thread().name)
+        return tick_record.encode(tick_record.TickRecord(
+            tick=7, now=1.0, scan=None, odometry=None, drive_fault=False, lidar_connected=True, overrun_streak=0,
+            commands=(), delivered=(), result=tick_record.TickResult((0.0, 0.0), (0.0, 0.0), (0.0, 0.0), "ok", True,
+                                                                      (), "idle", None, ())))
+
+    for k in range(300):
+        rec.record_can_frame("rx", can.Message(arbitration_id=0x181, data=bytes([k % 256]), is_extended_id=False),
+                             float(k), seq=k)
+    assert rec.record_tick(body, 1.0)
+    rec.kick()
+    status = rec.close()
+    assert status.messages == 300 + 1 and status.dropped == 0
+    _, items = read_all(Path(rec.files[0]))
+    seqs = [json.loads(m.data)["seq"] for _, c, m in items if c.topic == "/can/rx"]
+    assert seqs == list(range(300))
+    ticks = [json.loads(m.data) for _, c, m in items if c.topic == "/runtime/tick"]
+    assert [t["tick"] for t in ticks] == [7] and built == ["mcap-writer"]

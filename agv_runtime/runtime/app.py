@@ -39,6 +39,7 @@ import logging
 import math
 import os
 import signal
+import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -207,6 +208,9 @@ class RuntimeApp:
                 with contextlib.suppress(ValueError, RuntimeError, NotImplementedError):
                     loop.add_signal_handler(sig, self.request_stop, f"signal {sig.name}")
         self._status("starting: loading planner, opening recorder and telemetry")
+        switch_interval = sys.getswitchinterval()
+        if self.cfg.control.gil_switch_interval > 0.0:
+            sys.setswitchinterval(self.cfg.control.gil_switch_interval)
         try:
             self._compose(loop)
             loop_task = loop.create_task(self._control_loop(), name="agv-control-loop")
@@ -220,6 +224,7 @@ class RuntimeApp:
                 raise loop_task.exception()
         finally:
             await self._shutdown()
+            sys.setswitchinterval(switch_interval)
             if self._install_signals:
                 for sig in (signal.SIGTERM, signal.SIGINT):
                     with contextlib.suppress(Exception):
@@ -411,7 +416,7 @@ class RuntimeApp:
         period = cfg.control.period
         sched = TickScheduler(period, start=self.clock() + period)
         while True:
-            await sleep_until(sched.deadline, self.clock)
+            await sleep_until(sched.deadline, self.clock, cfg.control.precise_wakeup)
             woke = self.clock()
             inp, scan_age, out = self._tick(woke, sched)
             # Recording and publishing are part of the tick's measured compute time.

@@ -157,11 +157,20 @@ class TimingStats:
         return out
 
 
-async def sleep_until(deadline: float, clock: Callable[[], float] = time.monotonic) -> None:
+async def sleep_until(deadline: float, clock: Callable[[], float] = time.monotonic, precise: float = 0.0) -> None:
     """Sleep until ``clock() >= deadline`` (returns at once if it already passed).
 
     asyncio's timer runs on ``time.monotonic``; with another clock the sleep is ``deadline -
-    clock()`` seconds of loop time, which is what a simulated clock wants."""
+    clock()`` seconds of loop time, which is what a simulated clock wants.
+
+    asyncio timers fire up to 1 ms late (the selector's timeout is whole milliseconds, rounded
+    up). With ``precise`` > 0 (s) the asyncio sleep ends ``precise`` before the deadline and the
+    rest is a ``time.sleep`` (nanosecond timer, GIL released), which blocks the event loop for at
+    most ``precise`` s; pending I/O is handled right after the tick."""
     delay = deadline - clock()
-    if delay > 0:
-        await asyncio.sleep(delay)
+    if delay > precise:
+        await asyncio.sleep(delay - precise)
+    if precise > 0.0:
+        rest = deadline - clock()
+        if rest > 0.0:
+            time.sleep(min(rest, precise))

@@ -49,6 +49,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rt-seconds", type=float, default=60.0, help="real-time phase length (s); 0 skips it")
     parser.add_argument("--ticks", type=int, default=10_000, help="accelerated phase ticks; 0 skips it")
     parser.add_argument("--fast-period", type=float, default=0.01, help="accelerated phase control period (s)")
+    parser.add_argument("--can", choices=("virtual", "remote"), default="virtual",
+                        help="virtual: the mock drive on an in-process python-can virtual bus (its threads' CPU "
+                             "subtracted); remote: the mock drive in its own process behind a python-can-remote "
+                             "server on 127.0.0.1, the runtime a remote-bus client")
 
 
 _CLK = os.sysconf("SC_CLK_TCK")
@@ -201,7 +205,27 @@ def _group(name: str) -> str:
     return name
 
 
-def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str) -> dict:
+def _start_remote_can(cfg, procs: list) -> str:
+    """A python-can-remote server (virtual bus) and `agv mock-drive` on it, each in its own
+    process; the websocket URL the runtime connects to."""
+    import subprocess
+    import sys
+
+    from tools.sim.hil import _spawn_mock_drive, _wait_port, free_port
+
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO)}
+    procs.append(subprocess.Popen(
+        [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"bench-{uuid.uuid4().hex[:6]}",
+         "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO))
+    if not _wait_port(port, 10.0):
+        raise RuntimeError(f"bench loop: python-can-remote server did not listen on 127.0.0.1:{port}")
+    url = f"ws://127.0.0.1:{port}/"
+    _spawn_mock_drive("remote", url, cfg, procs)
+    return url
+
+
+def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str, can_mode: str = "virtual") -> dict:
     import can
 
     from agv_runtime.config import load_config
@@ -221,13 +245,23 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
         f"telemetry.zenoh.listen=[tcp/127.0.0.1:{zport}]", "telemetry.accept_commands=true",
         "telemetry.robot_id=bench", f"recorder.dir={log_dir}", "recorder.fsync=false",
         "mission.initial_pose=[2.0, 8.0, 0.0]", "mission.goal=[22.0, 8.0]"])
-    mock_bus = can.Bus(interface="virtual", channel=channel)
-    drive = MockDrive.from_config(mock_bus, cfg.drives, own_bus=True).start()
+    procs: list = []
+    drive = None
+    if can_mode == "remote":
+        from dataclasses import replace
+
+        url = _start_remote_can(cfg, procs)
+        cfg = replace(cfg, can=replace(cfg.can, interface="remote", channel=url))
+    else:
+        mock_bus = can.Bus(interface="virtual", channel=channel)
+        drive = MockDrive.from_config(mock_bus, cfg.drives, own_bus=True).start()
     state = {"measuring": False, "t0": 0.0, "driving_ticks": 0, "arrived_at": None}
     reports = []
 
     def mock_tids() -> list[int]:
         tids = []
+        if drive is None:
+            return tids
         if drive._thread is not None:
             tids.append(drive._thread.native_id)
         notifier = drive._notifier
@@ -296,7 +330,15 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
     try:
         res = asyncio.run(main())
     finally:
-        drive.stop()
+        if drive is not None:
+            drive.stop()
+        for p in reversed(procs):
+            p.terminate()
+            try:
+                p.wait(5)
+            except Exception:
+                p.kill()
+                p.wait(5)
         peer_res = peer.stop()
     arr = np.array([(c, j, np.nan if a is None else a, o) for c, j, a, o in reports], dtype=float)
     n = ticks if ticks is not None else len(arr)
@@ -330,12 +372,12 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
 
 
 def run(args: argparse.Namespace) -> dict:
-    out: dict = {"beams": 541, "scan_hz": 50}
+    out: dict = {"beams": 541, "scan_hz": 50, "can": args.can}
     with tempfile.TemporaryDirectory() as d:
         if args.rt_seconds > 0:
-            out["realtime"] = _phase(args.period, None, args.rt_seconds, os.path.join(d, "rt"))
+            out["realtime"] = _phase(args.period, None, args.rt_seconds, os.path.join(d, "rt"), args.can)
         if args.ticks > 0:
-            out["accelerated"] = _phase(args.fast_period, args.ticks, None, os.path.join(d, "fast"))
+            out["accelerated"] = _phase(args.fast_period, args.ticks, None, os.path.join(d, "fast"), args.can)
     targets = {}
     for name in ("realtime", "accelerated"):
         if name in out:

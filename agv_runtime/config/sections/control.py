@@ -14,6 +14,16 @@ class ControlConfig:
         False, doc="nudge the tick grid so each tick runs phase_lag after a scan arrives (needs period = k x scan period)"
     )
     phase_lag: float = spec(0.002, ge=0.0, doc="phase lock: tick this long after the scan's arrival (s)")
+    precise_wakeup: float = spec(
+        0.001, ge=0.0, le=0.005,
+        doc="the loop sleeps on asyncio until this long before a deadline and the rest with a nanosecond "
+            "sleep (asyncio timers fire up to 1 ms late: epoll's millisecond timeout is rounded up); 0 = asyncio only (s)",
+    )
+    gil_switch_interval: float = spec(
+        0.0005, ge=0.0, le=0.1,
+        doc="sys.setswitchinterval while the runtime runs: a thread holding the GIL (recorder, telemetry) "
+            "gives it to the loop within this (s); 0 keeps Python's default (0.005)",
+    )
     device_retry: float = spec(2.0, gt=0.0, le=60.0, doc="seconds between attempts to bring the drives up at start")
     stop_timeout: float = spec(
         1.5, gt=0.0, le=10.0, doc="SIGTERM/SIGINT: time allowed for wheels zero+disabled, LiDAR stop, MCAP finish (s)"
