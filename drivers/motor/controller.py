@@ -262,10 +262,29 @@ class DriveController:
         try:
             while True:
                 self.supervise(self._clock())
-                await asyncio.sleep(self.cfg.supervision_period)
+                await asyncio.sleep(self._next_supervision(self._clock()))
         finally:
             if self._recovery is not None and not self._recovery.done():
                 self._recovery.cancel()
+
+    def _next_supervision(self, now: float) -> float:
+        """Seconds until the next :meth:`supervise`: ``supervision_period`` while anything is in
+        flux (start-up, fault, recovery, stop); while enabled, until the earliest check can fire
+        (a heartbeat deadline, the command timeout, the RPDO keep-alive), never sooner than
+        ``supervision_period``. Every one of those deadlines only moves later between two steps
+        (a heartbeat, a command, an RPDO sent), so no check fires later than with a fixed period;
+        the loop just wakes about 25 times a second instead of 100 at T = 80 ms."""
+        period = self.cfg.supervision_period
+        if self._state != "enabled" or self._fault is not None:
+            return period
+        due = self._last_rpdo + self.cfg.rpdo_period
+        if any(self._target.values()):
+            due = min(due, self._last_command + self.cfg.command_timeout)
+        timeout = self.cfg.heartbeat_timeout
+        for node in self._nodes:
+            if node.enabled and node.last_heartbeat is not None:
+                due = min(due, node.last_heartbeat + timeout)
+        return max(period, due - now)
 
     def supervise(self, now: float) -> None:
         """One supervision step at time ``now`` (what :meth:`run` does every period)."""
