@@ -131,9 +131,17 @@ def test_zenoh_state_goal_and_refusal(tmp_path):
                     rep = await rig.until(lambda r: any(isinstance(c, GoalRequest) for c in r.inputs.commands))
                     assert rep is not None and rep.output.plan_job is not None
                     assert await rig.driving(), "the goal from Zenoh is driven to"
-                    st = await wait_for(lambda: [x for x in drain(states) if x["mode"] == "driving"], 3.0)
-                    assert st and st[-1]["goal"] == {"x": 14.0, "y": 8.0, "theta": None}
-                    assert st[-1]["pose"]["x"] > 2.0
+                    # The state of a tick is published just after it (the observer may see the
+                    # tick first): wait for a driving state that shows the robot under way.
+                    seen: list = []
+
+                    def moving():
+                        seen.extend(x for x in drain(states) if x["mode"] == "driving")
+                        return [x for x in seen if x["pose"]["x"] > 2.0]
+
+                    st = await wait_for(moving, 3.0)
+                    assert seen and seen[-1]["goal"] == {"x": 14.0, "y": 8.0, "theta": None}
+                    assert st, f"no driving state with pose x > 2.0 (last: {seen[-1]['pose'] if seen else None})"
                     paths = rig.app.telemetry.published  # the path went out too
                     assert paths > 0
                 else:
