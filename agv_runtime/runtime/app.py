@@ -183,7 +183,7 @@ class RuntimeApp:
         self._last_diag_at = -math.inf
         self._last_path_job: Optional[int] = None
         self._plan_path: Any = None
-        self._was_allowed = True
+        self._was_allowed = False  # a stop event is a stop of a robot that was allowed to drive
         self._log_handler: Optional[RecorderLogHandler] = None
         self._run_metadata = dict(run_metadata or {})
         self.tick_index = 0

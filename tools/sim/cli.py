@@ -154,16 +154,14 @@ def plot_result(out, scn, grid, res, cfg) -> Path:
 
 
 def _run_hil(args, scn, cfg, progress):
-    try:
-        from tools.sim.hil import run_hil  # noqa: PLC0415 - the HIL harness lands separately
-    except ImportError:
-        raise CliError("the real-time HIL harness (tools/sim/hil.py) is not in this build; "
-                       "run with --fast for the lockstep simulation") from None
+    from tools.sim.hil import HilError, run_hil
+
     out_dir = Path(args.out_dir) if args.out_dir else Path.cwd() / "sim-out"
-    res = run_hil(scn, cfg, can_mode=args.can, out_dir=out_dir, progress=progress, realtime=True)
-    lines = []
-    for name in ("mcap_path", "png_path", "plot_path"):
-        value = getattr(res, name, None)
-        if value:
-            lines.append(f"{name.replace('_path', '')}: {value}")
+    try:
+        res = run_hil(scn, cfg, can_mode=args.can, out_dir=out_dir, progress=progress, realtime=True)
+    except HilError as exc:  # no vcan0, python-can-remote missing, a mock did not start
+        raise CliError(str(exc)) from None
+    lines = [f"mcap: {p}" for p in res.mcap_paths]
+    if res.png_path is not None:
+        lines.append(f"png: {res.png_path}")
     return res.summary, lines
