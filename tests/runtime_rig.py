@@ -5,18 +5,17 @@ from __future__ import annotations
 
 import asyncio
 import json
-import socket
 import time
 import uuid
 from pathlib import Path
 
 import can
-import zenoh
 
 from agv_runtime.config import load_config
 from agv_runtime.runtime.app import RuntimeApp
 from tools.mock_drive import MockDrive
 from tools.mock_lidar import MockLms111, room_profile
+from tools.loopback import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -26,22 +25,6 @@ FAST_DRIVES = [
     "drives.state_timeout=0.5", "drives.recovery_interval=0.2", "drives.command_timeout=0.3",
     "drives.comm_loss_ms=300", "drives.master_heartbeat_ms=50", "drives.stop_timeout=0.3",
 ]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def client_session(port: int) -> zenoh.Session:
-    c = zenoh.Config()
-    c.insert_json5("mode", '"peer"')
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "false")
-    c.insert_json5("listen/endpoints", "[]")
-    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    return zenoh.open(c)
 
 
 def drain(sub) -> list[dict]:

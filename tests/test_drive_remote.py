@@ -5,10 +5,8 @@ import asyncio
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
-import time
 import uuid
 from pathlib import Path
 
@@ -16,31 +14,16 @@ import pytest
 
 from agv_runtime.config import load_config
 from drivers.motor import DriveController
+from tools.loopback import free_port, wait_port
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
 
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait_port(port: int, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
-
-
 @pytest.fixture
 def remote_mock():
-    port = _free_port()
+    port = free_port()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     server = subprocess.Popen(
         [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"shared-{uuid.uuid4().hex[:6]}", "-H", "127.0.0.1", "-p", str(port)],
@@ -48,7 +31,7 @@ def remote_mock():
     )
     procs = [server]
     try:
-        assert _wait_port(port, 10), "python-can-remote server did not listen"
+        assert wait_port(port, 10), "python-can-remote server did not listen"
         url = f"ws://127.0.0.1:{port}/"
         mock = subprocess.Popen(
             [sys.executable, "-m", "agv_runtime", "mock-drive", "--profile", "cia402", "--interface", "remote",

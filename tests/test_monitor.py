@@ -10,7 +10,6 @@ from __future__ import annotations
 import asyncio
 import io
 import json
-import socket
 import subprocess
 import sys
 import threading
@@ -24,14 +23,9 @@ from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionC
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.telemetry import GoalCommand, ReleaseCommand, StopCommand, Telemetry, map_goal_validator, payloads
 from agv_runtime.types import Pose2D, VelocityCommand
+from tools.loopback import free_port
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 class Robot:

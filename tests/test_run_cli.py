@@ -23,21 +23,12 @@ from mcap.reader import make_reader
 from agv_runtime.cli import main as cli_main
 from tests.runtime_rig import free_port
 from tools.mock_lidar import MockLms111, room_profile
+from tools.loopback import wait_port
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
 
 REPO = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(REPO)}
-
-
-def _wait_port(port: int, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
 
 
 class LidarThread:
@@ -80,7 +71,7 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
         procs.append(subprocess.Popen(
             [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"run-{uuid.uuid4().hex[:6]}",
              "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=ENV, cwd=REPO))
-        assert _wait_port(port, 10)
+        assert wait_port(port, 10)
         url = f"ws://127.0.0.1:{port}/"
         mock = subprocess.Popen(
             [sys.executable, "-m", "agv_runtime", "mock-drive", "--interface", "remote", "--channel", url,

@@ -31,29 +31,14 @@ from agv_runtime.telemetry import (
 )
 from agv_runtime.telemetry import payloads
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
+from tools.loopback import free_port, zenoh_loopback_client as client_session
 
 REPO = Path(__file__).resolve().parents[1]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def robot_cfg(port: int, **kw) -> TelemetryConfig:
     z = ZenohSessionConfig(listen=[f"tcp/127.0.0.1:{port}"], connect=[])
     return TelemetryConfig(robot_id="r1", zenoh=z, **kw)
-
-
-def client_session(port: int) -> zenoh.Session:
-    c = zenoh.Config()
-    c.insert_json5("mode", '"peer"')
-    c.insert_json5("scouting/multicast/enabled", "false")
-    c.insert_json5("scouting/gossip/enabled", "false")
-    c.insert_json5("listen/endpoints", "[]")
-    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
-    return zenoh.open(c)
 
 
 def small_map() -> GridMap:

@@ -211,14 +211,15 @@ def _start_remote_can(cfg, procs: list) -> str:
     import subprocess
     import sys
 
-    from tools.sim.hil import _spawn_mock_drive, _wait_port, free_port
+    from tools.loopback import free_port, wait_port
+    from tools.sim.hil import _spawn_mock_drive
 
     port = free_port()
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     procs.append(subprocess.Popen(
         [sys.executable, "-m", "can_remote", "-i", "virtual", "-c", f"bench-{uuid.uuid4().hex[:6]}",
          "-H", "127.0.0.1", "-p", str(port)], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO))
-    if not _wait_port(port, 10.0):
+    if not wait_port(port, 10.0):
         raise RuntimeError(f"bench loop: python-can-remote server did not listen on 127.0.0.1:{port}")
     url = f"ws://127.0.0.1:{port}/"
     _spawn_mock_drive("remote", url, cfg, procs)
@@ -232,7 +233,7 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
     from agv_runtime.planning.map_io import load_map
     from agv_runtime.runtime.app import RuntimeApp
     from tools.mock_drive import MockDrive
-    from tools.sim.hil import free_port
+    from tools.loopback import free_port
 
     map_yaml = REPO / "config" / "scenarios" / "maps" / "hall.yaml"
     grid = load_map(map_yaml)

@@ -11,22 +11,16 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import socket
 import tempfile
 import time
 
 import numpy as np
+from tools.loopback import free_port
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=1000)
     parser.add_argument("--period", type=float, default=0.01, help="pacing between ticks (s)")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -45,7 +39,7 @@ def run(args: argparse.Namespace) -> dict:
         with tempfile.TemporaryDirectory() as d:
             rec = McapRecorder(RecorderConfig(fsync=False, min_free_bytes=0), d)
             rec.start()
-            zcfg = ZenohSessionConfig(listen=[f"tcp/127.0.0.1:{_free_port()}"])
+            zcfg = ZenohSessionConfig(listen=[f"tcp/127.0.0.1:{free_port()}"])
             rec_ms, tel_ms = [], []
             with Telemetry(TelemetryConfig(robot_id="bench", zenoh=zcfg)) as tel:
                 t0 = time.monotonic()

@@ -29,11 +29,9 @@ import dataclasses
 import json
 import math
 import os
-import socket
 import subprocess
 import sys
 import threading
-import time
 import uuid
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -48,6 +46,7 @@ from tools.sim.fast import Progress
 from tools.sim.feed import LidarFeed
 from tools.sim.robot import DriveGeometry, RobotState, step_robot
 from tools.sim.scenario import Scenario, SimSummary, load_scenario, load_scenario_map, scenario_config
+from tools.loopback import free_port, wait_port
 
 REPO = Path(__file__).resolve().parents[2]
 CAN_MODES = ("virtual", "remote", "vcan")
@@ -78,12 +77,6 @@ class HilResult:
     contact: Optional[tuple[float, float, float]] = None
     goal_times: list[float] = field(default_factory=list)
     diagnostics: dict = field(default_factory=dict)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def _replace(cfg: Config, **sections: dict) -> Config:
@@ -194,16 +187,6 @@ class _SniffedWheels:
 
 
 # ----------------------------------------------------------------------------- processes
-def _wait_port(port: int, timeout: float) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                return True
-        time.sleep(0.05)
-    return False
-
-
 def _spawn_mock_drive(interface: str, channel: str, cfg: Config, procs: list) -> None:
     drives = cfg.drives
     sets = [f"drives.profile={drives.profile}", f"drives.left_node_id={drives.left_node_id}",
@@ -245,7 +228,7 @@ def _start_can(mode: str, cfg: Config, procs: list):
              "-H", "127.0.0.1", "-p", str(port)],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=REPO)
         procs.append(server)
-        if not _wait_port(port, 10.0):
+        if not wait_port(port, 10.0):
             raise HilError(f"python-can-remote server did not listen on 127.0.0.1:{port}")
         url = f"ws://127.0.0.1:{port}/"
         _spawn_mock_drive("remote", url, cfg, procs)
