@@ -8,7 +8,6 @@ import dataclasses
 import json
 import math
 import socket
-import time
 from pathlib import Path
 
 import numpy as np
@@ -31,6 +30,7 @@ from agv_runtime.telemetry import (
 )
 from agv_runtime.telemetry import payloads
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
+from tests.runtime_rig import drain, wait_for
 from tools.loopback import free_port, zenoh_loopback_client as client_session
 
 REPO = Path(__file__).resolve().parents[1]
@@ -45,25 +45,6 @@ def small_map() -> GridMap:
     occ = np.zeros((40, 40), dtype=np.int8)  # 4 m x 4 m at 0.1 m
     occ[20, 10:30] = 100  # a wall at y = 2.0..2.1
     return GridMap(occ, 0.1, 0.0, 0.0)
-
-
-async def wait_for(pred, timeout: float = 5.0, step: float = 0.02):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        await asyncio.sleep(step)
-    return None
-
-
-def drain(sub) -> list[dict]:
-    out = []
-    while True:
-        s = sub.try_recv()
-        if s is None:
-            return out
-        out.append(json.loads(s.payload.to_string()))
 
 
 def state(k: int) -> dict:

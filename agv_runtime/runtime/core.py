@@ -28,7 +28,7 @@ from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
 from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics, ReplanRequest
+from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 
@@ -163,8 +163,7 @@ class RuntimeCore:
         self._mode = "idle"
         self._events: list[str] = []
         x, y, th = cfg.mission.initial_pose
-        self._initial = Pose2D(float(x), float(y), float(th))
-        self._reset_pending: Optional[SetPose] = SetPose(self._initial, rough=False)
+        self._reset_pending: Optional[SetPose] = SetPose(Pose2D(float(x), float(y), float(th)), rough=False)
         self._goal_pending: Optional[GoalRequest] = None
         if cfg.mission.goal is not None:
             self._goal_pending = GoalRequest(float(cfg.mission.goal[0]), float(cfg.mission.goal[1]), "config")
