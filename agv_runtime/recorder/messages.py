@@ -11,12 +11,12 @@ from __future__ import annotations
 import base64
 import dataclasses
 import enum
-import json
 import math
 from typing import Any, Iterable, Mapping, Optional, Sequence
 
 import numpy as np
 
+from agv_runtime import json_wire
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
 
 MAP_FRAME = "map"
@@ -283,11 +283,7 @@ def to_jsonable(value: Any) -> Any:
     return str(value)
 
 
-# One encoder for every message: json.dumps with non-default options builds a new JSONEncoder
-# per call. Same output as json.dumps(message, separators=(",", ":"), allow_nan=False).
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
-
-
 def encode(message: dict) -> bytes:
-    """Compact UTF-8 JSON; refuses NaN/inf so every payload stays valid JSON."""
-    return _ENCODER.encode(message).encode("utf-8")
+    """Compact UTF-8 JSON (:func:`agv_runtime.json_wire.dumps`); NaN/inf become null, so every
+    payload stays valid JSON."""
+    return json_wire.dumps(message)

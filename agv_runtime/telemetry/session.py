@@ -30,7 +30,6 @@ from __future__ import annotations
 import asyncio
 import collections
 import functools
-import json
 import logging
 import threading
 import time
@@ -40,7 +39,7 @@ from typing import Any, Callable, Mapping, Optional, Union
 import numpy as np
 import zenoh
 
-from agv_runtime import __version__
+from agv_runtime import __version__, json_wire
 from agv_runtime.config.sections.telemetry import TelemetryConfig
 from agv_runtime.telemetry import payloads
 from agv_runtime.telemetry.commands import (
@@ -59,10 +58,6 @@ from agv_runtime.telemetry.session_config import session_config
 _log = logging.getLogger(__name__)
 
 InfoSource = Union[Mapping[str, Any], Callable[[], Mapping[str, Any]]]
-
-
-# Reused: json.dumps with options builds a new encoder per call (same output).
-_ENCODER = json.JSONEncoder(separators=(",", ":"), allow_nan=False)
 
 
 class TelemetryError(RuntimeError):
@@ -244,7 +239,7 @@ class Telemetry:
         try:
             if callable(body):
                 body = body()
-            pub.put(_ENCODER.encode(body))
+            pub.put(json_wire.dumps(body))
             self.published += 1
             return True
         except Exception as exc:
@@ -299,7 +294,7 @@ class Telemetry:
             body = self._info() if callable(self._info) else self._info
             reply = {"robot_id": self.robot_id, "version": __version__}
             reply.update(dict(body))
-            query.reply(query.key_expr, json.dumps(payloads.to_jsonable(reply)),
+            query.reply(query.key_expr, json_wire.dumps(payloads.to_jsonable(reply)),
                         encoding=zenoh.Encoding.APPLICATION_JSON)
         except Exception as exc:
             _log.warning("info query failed: %s", exc)
