@@ -7,8 +7,9 @@ simulator's world and writes an MCAP file with the real :class:`McapRecorder`:
   as the mock LMS111 sends them), numbered by ``seq``; the scan the core sees is decoded from
   those bytes with ``drivers.lms111.decode_frame``, as the LiDAR client does;
 * ``/can/rx``: the drives' TPDO frames (statusword, velocity actual, position actual) built
-  from the simulated wheels with the drive profile, numbered by ``seq``; wheel odometry is
-  decoded from them with the drive driver's :class:`FeedbackDecoder`;
+  from the simulated wheels with the drive profile, numbered by ``seq`` (batched by the writer
+  as in the app: it is kicked once per tick); wheel odometry is decoded from them with the
+  drive driver's :class:`FeedbackDecoder`;
 * ``/runtime/tick``: ``tick_record.encode(make_record(...))`` of every tick, plan outcomes
   delivered ``plan_delay`` ticks after the job was asked for (a worker thread's latency);
 * the ``run`` metadata of :func:`agv_runtime.runtime.run_metadata.run_metadata` and ``/map``.
@@ -118,7 +119,8 @@ def record_run(out_dir: Path, ticks: int = 200, overrides: Sequence[str] = (), p
     decoder = FeedbackDecoder.from_config(cfg.drives)
     sim_now = [t0]
     rec = McapRecorder(cfg.recorder, out_dir, robot_id=cfg.telemetry.robot_id, clock=lambda: sim_now[0],
-                       wall_clock=lambda: 1.7e9 + sim_now[0], metadata=run_metadata(cfg, grid))
+                       wall_clock=lambda: 1.7e9 + sim_now[0], metadata=run_metadata(cfg, grid),
+                       wake_per_message=False)
     rec.start()
     rec.set_map(grid, t0)
     commands = dict(commands if commands is not None else {0: (GoalRequest(14.0, 8.0, "zenoh"),)})
@@ -179,6 +181,7 @@ def record_run(out_dir: Path, ticks: int = 200, overrides: Sequence[str] = (), p
         rec.record_command(out.command, now, out.planner_command, out.wheels, out.safety.allowed)
         if out.pose is not None:
             rec.record_pose(out.pose.pose, now)
+        rec.kick()  # once per tick, after it, as the app does
         run.commands.append((out.command.v, out.command.omega))
         run.modes.append(out.mode)
         # The wheels follow the command until the next tick (sensor traffic in between is

@@ -27,6 +27,7 @@ from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
 from agv_runtime.recorder import messages as msgs
+from agv_runtime.recorder.writer import CAN_BATCH_MAX_FRAMES
 from agv_runtime.recorder.schemas import schema_bytes, schema_json
 from agv_runtime.runtime import tick_record
 from agv_runtime.runtime.core import GoalRequest
@@ -165,8 +166,12 @@ def test_file_holds_every_channel_with_valid_json(tmp_path: Path):
     grid = seen["/map"][0]
     occ = np.frombuffer(base64.b64decode(grid["data"]), dtype=np.int8).reshape(20, 30)
     assert np.array_equal(occ, small_map().occupancy) and grid["column_count"] == 30
-    assert base64.b64decode(seen["/can/rx"][0]["data"]) == bytes([1, 2, 3, 4]) and seen["/can/rx"][0]["id"] == 0x181
-    assert seen["/can/tx"][0]["direction"] == "tx"
+    rx, tx = seen["/can/rx"][0], seen["/can/tx"][0]
+    assert rx["direction"] == "rx" and len(rx["frames"]) == 1
+    assert base64.b64decode(rx["frames"][0]["data"]) == bytes([1, 2, 3, 4]) and rx["frames"][0]["id"] == 0x181
+    assert rx["frames"][0]["seq"] == 0 and rx["frames"][0]["dlc"] == 4 and rx["frames"][0]["extended"] is False
+    assert tx["direction"] == "tx" and tx["frames"][0]["id"] == 0x201 and "seq" not in tx["frames"][0]
+    assert rx["timestamp"] == seen["/scan"][0]["timestamp"]  # the first frame's time, like any message's
     diag = seen["/planner/diagnostics"][0]
     assert diag["status"] == "tracking" and diag["window"] == [0.1, None]
     health = seen["/health"][0]
@@ -473,9 +478,153 @@ def test_kicked_recorder_writes_everything_in_order_and_a_lazy_tick_body(tmp_pat
     assert rec.record_tick(body, 1.0)
     rec.kick()
     status = rec.close()
-    assert status.messages == 300 + 1 and status.dropped == 0
     _, items = read_all(Path(rec.files[0]))
-    seqs = [json.loads(m.data)["seq"] for _, c, m in items if c.topic == "/can/rx"]
-    assert seqs == list(range(300))
+    batches = [json.loads(m.data)["frames"] for _, c, m in items if c.topic == "/can/rx"]
+    assert status.messages == len(batches) + 1 and status.dropped == 0 and status.can_frames == 300
+    assert 2 <= len(batches) and all(len(b) <= CAN_BATCH_MAX_FRAMES for b in batches)
+    frames = [f for b in batches for f in b]
+    assert [f["seq"] for f in frames] == list(range(300))
+    assert [base64.b64decode(f["data"])[0] for f in frames] == [k % 256 for k in range(300)]
     ticks = [json.loads(m.data) for _, c, m in items if c.topic == "/runtime/tick"]
     assert [t["tick"] for t in ticks] == [7] and built == ["mcap-writer"]
+
+
+# ---- raw CAN frames in batches ------------------------------------------------------------------
+class GatedOpener:
+    """Opens files only when the test lets it: the writer blocks in ``open`` while the test
+    queues frames, so what one drain sees is exactly what was queued meanwhile."""
+
+    def __init__(self, files: int):
+        self.asked = [threading.Event() for _ in range(files)]
+        self.go = [threading.Event() for _ in range(files)]
+        self.n = 0
+
+    def __call__(self, path: Path):
+        k = self.n
+        self.n += 1
+        self.asked[k].set()
+        assert self.go[k].wait(5.0), "the test never let the file open"
+        return open(path, "xb")
+
+
+def frame(k: int, node: int = 0x181) -> can.Message:
+    return can.Message(arbitration_id=node, data=bytes([k % 256, k // 256, 0x37, 0x06]), is_extended_id=False)
+
+
+def wait_for(cond, timeout: float = 5.0) -> bool:
+    end = time.monotonic() + timeout
+    while not cond() and time.monotonic() < end:
+        time.sleep(0.005)
+    return cond()
+
+
+def can_batches(path: Path, topic: str) -> list[dict]:
+    """The topic's agv.CanFrames messages of one file, each validated against its schema."""
+    schema = schema_json("agv.CanFrames")
+    out = []
+    for sch, c, m in read_all(path)[1]:
+        if c.topic == topic:
+            assert sch.name == "agv.CanFrames"
+            body = json.loads(m.data)
+            jsonschema.validate(body, schema)
+            assert m.log_time == body["timestamp"]["sec"] * 10**9 + body["timestamp"]["nsec"]
+            out.append(body)
+    return out
+
+
+def test_can_batch_holds_the_frames_of_one_drain_in_order_and_never_spans_a_rotation(tmp_path: Path):
+    clock = FakeClock()
+    opener = GatedOpener(2)
+    rec = McapRecorder(cfg(max_file_seconds=10.0), tmp_path, clock=clock, wall_clock=lambda: 1.7e9,
+                       opener=opener, wake_per_message=False)
+    rec.start()
+    assert opener.asked[0].wait(5.0)
+    # Drain 1 (into file 1): 40 rx and 4 tx frames, interleaved as on the bus.
+    for k in range(40):
+        rec.record_can_frame("rx", frame(k), clock() + 0.002 * k, seq=k)
+        if k % 10 == 9:
+            rec.record_can_frame("tx", frame(k, 0x201), clock() + 0.002 * k, seq=k // 10)
+    opener.go[0].set()
+    rec.kick()
+    assert wait_for(lambda: rec.status.can_frames == 44)
+    # Rotation is due; the writer blocks opening file 2 while drain 2's frames queue up.
+    clock.advance(11.0)
+    assert opener.asked[1].wait(5.0)
+    for k in range(40, 70):
+        rec.record_can_frame("rx", frame(k), clock() + 0.002 * k, seq=k)
+    opener.go[1].set()
+    rec.kick()
+    status = rec.close()
+    assert status.state is RecorderState.CLOSED and status.dropped == 0 and status.encode_errors == 0
+    assert len(rec.files) == 2 and status.can_frames == 74
+    first, second = (can_batches(p, "/can/rx") for p in rec.files)
+    assert len(first) == 1 and len(second) == 1, "one message per drain"
+    assert [f["seq"] for f in first[0]["frames"]] == list(range(40))
+    assert [f["seq"] for f in second[0]["frames"]] == list(range(40, 70))
+    got = [f for b in first + second for f in b["frames"]]
+    assert [base64.b64decode(f["data"]) for f in got] == [bytes(frame(k).data) for k in range(70)]
+    assert [f["stamp"] for f in got] == [1000.0 + 0.002 * k for k in range(40)] + [1011.0 + 0.002 * k for k in range(40, 70)]
+    # The message's time is its first frame's (wall offset 1.7e9 - 1000 s).
+    assert first[0]["timestamp"] == msgs.time_of(round(1.7e9 * 1e9))
+    tx = can_batches(rec.files[0], "/can/tx")
+    assert len(tx) == 1 and [f["seq"] for f in tx[0]["frames"]] == [0, 1, 2, 3]
+    assert {f["id"] for f in tx[0]["frames"]} == {0x201} and can_batches(rec.files[1], "/can/tx") == []
+
+
+def test_can_batch_is_closed_at_the_frame_limit(tmp_path: Path):
+    opener = GatedOpener(1)
+    rec = McapRecorder(cfg(), tmp_path, opener=opener, wake_per_message=False)
+    rec.start()
+    n = 2 * CAN_BATCH_MAX_FRAMES + 88
+    for k in range(n):
+        rec.record_can_frame("rx", frame(k), 1.0 + 0.001 * k, seq=k)
+    opener.go[0].set()
+    status = rec.close()
+    batches = can_batches(rec.files[0], "/can/rx")
+    assert [len(b["frames"]) for b in batches] == [CAN_BATCH_MAX_FRAMES, CAN_BATCH_MAX_FRAMES, 88]
+    assert [f["seq"] for b in batches for f in b["frames"]] == list(range(n))
+    assert status.messages == 3 and status.can_frames == n
+
+
+def test_dropped_can_frames_are_counted_one_by_one(tmp_path: Path):
+    opener = GatedOpener(1)
+    rec = McapRecorder(cfg(queue_size=16, essential_reserve=8), tmp_path, opener=opener, wake_per_message=False)
+    rec.start()
+    rx = [rec.record_can_frame("rx", frame(k), 1.0, seq=k) for k in range(30)]  # 24 fit (essential)
+    tx = [rec.record_can_frame("tx", frame(k, 0x201), 1.0, seq=k) for k in range(5)]  # none fit: queue past 16
+    assert rx == [True] * 24 + [False] * 6 and tx == [False] * 5
+    assert rec.status.dropped == 11 and dict(rec.status.dropped_by_topic) == {"/can/rx": 6, "/can/tx": 5}
+    opener.go[0].set()
+    status = rec.close()
+    assert status.dropped == 11 and status.can_frames == 24 and status.messages == 1
+    (batch,) = can_batches(rec.files[0], "/can/rx")
+    assert [f["seq"] for f in batch["frames"]] == list(range(24))
+    assert can_batches(rec.files[0], "/can/tx") == []
+
+
+def test_can_traffic_costs_about_two_messages_per_tick_not_one_per_frame(tmp_path: Path):
+    """The runtime's pattern: ~18 frames between ticks, one kick per tick."""
+    rec = McapRecorder(cfg(), tmp_path, wake_per_message=False)
+    rec.start()
+    ticks, rx_seq, tx_seq = 40, 0, 0
+    for k in range(ticks):
+        t = 10.0 + 0.08 * k
+        for i in range(18):
+            if i % 9 == 8:
+                rec.record_can_frame("tx", frame(i, 0x201), t, seq=tx_seq)
+                tx_seq += 1
+            else:
+                rec.record_can_frame("rx", frame(i), t, seq=rx_seq)
+                rx_seq += 1
+        rec.record_pose(Pose2D(0.1 * k, 0.0, 0.0), t)
+        rec.kick()
+        assert wait_for(lambda: rec.status.can_frames == (k + 1) * 18)  # this tick's drain is written
+    status = rec.close()
+    rx, tx = can_batches(rec.files[0], "/can/rx"), can_batches(rec.files[0], "/can/tx")
+    assert status.can_frames == 18 * ticks and status.dropped == 0
+    # One rx and one tx message per tick; a writer poll landing inside a tick's burst may split
+    # one, it never merges two ticks (each tick's drain is waited for).
+    assert ticks <= len(rx) <= ticks + 4 and ticks <= len(tx) <= ticks + 4
+    assert status.messages == len(rx) + len(tx) + 2 * ticks  # + /pose and /tf
+    assert [f["seq"] for b in rx for f in b["frames"]] == list(range(16 * ticks))
+    assert [f["seq"] for b in tx for f in b["frames"]] == list(range(2 * ticks))

@@ -6,10 +6,14 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import jsonschema
 import numpy as np
 import pytest
+from mcap.reader import make_reader
+from mcap.writer import Writer
 
 from agv_runtime.cli import main
+from agv_runtime.recorder.schemas import schema_bytes, schema_json
 from agv_runtime.runtime.core import EStop, GoalRequest, Release
 from agv_runtime.runtime.run_metadata import config_from_metadata
 from tests.replay_rig import record_run
@@ -139,3 +143,60 @@ def test_run_metadata_rebuilds_the_exact_config(path):
     assert back == cfg and back.base_dir == cfg.base_dir
     changed = config_from_metadata(meta, ["planner.global.risk_alpha=2.5"])
     assert changed.planner.global_.risk_alpha == 2.5 and changed != cfg
+
+
+def _as_single_frame_log(src: Path, dst: Path) -> int:
+    """``src`` rewritten as a runtime before CAN batching recorded it: every frame of a /can/rx or
+    /can/tx agv.CanFrames batch becomes its own agv.CanFrame message (log time = the frame's,
+    from its stamp and the file's clock offset); everything else is copied. Returns the frames."""
+    old_schema = schema_json("agv.CanFrame")
+    frames = 0
+    with open(src, "rb") as f, open(dst, "wb") as out:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        meta = list(reader.iter_metadata())
+        offset = int(next(m for m in meta if m.name == "clock").metadata["wall_minus_monotonic_ns"])
+        w = Writer(out)
+        w.start(profile="", library="agv-runtime before agv.CanFrames")
+        schema_ids, channel_ids = {}, {}
+        for cid, ch in sorted(summary.channels.items()):
+            name = summary.schemas[ch.schema_id].name
+            if name == "agv.CanFrames":
+                name = "agv.CanFrame"
+            if name not in schema_ids:
+                schema_ids[name] = w.register_schema(name, "jsonschema", schema_bytes(name))
+            channel_ids[cid] = w.register_channel(ch.topic, "json", schema_ids[name])
+        for m in meta:
+            w.add_metadata(m.name, dict(m.metadata))
+        for sch, ch, msg in reader.iter_messages(log_time_order=True):
+            if sch.name != "agv.CanFrames":
+                w.add_message(channel_ids[ch.id], msg.log_time, msg.data, msg.publish_time)
+                continue
+            batch = json.loads(msg.data)
+            for fr in batch["frames"]:
+                t_ns = int(round(fr["stamp"] * 1e9)) + offset
+                body = {"timestamp": {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}, "direction": batch["direction"], **fr}
+                jsonschema.validate(body, old_schema)
+                w.add_message(channel_ids[ch.id], t_ns, json.dumps(body).encode(), t_ns)
+                frames += 1
+        w.finish()
+    return frames
+
+
+def test_can_frames_are_recorded_in_batches_and_old_single_frame_logs_still_replay(run180, capsys, tmp_path):
+    log = read_log(run180.files)
+    with open(run180.files[0], "rb") as f:
+        summary = make_reader(f).get_summary()
+    counts = {summary.channels[cid].topic: n for cid, n in summary.statistics.channel_message_counts.items()}
+    # 180 ticks of 4 TPDOs every 10 ms: ~20 frames per tick, recorded as at most a few messages per tick.
+    assert len(log.can_rx) > 15 * 180 and counts["/can/rx"] <= 2 * 180
+    assert [c.seq for c in log.can_rx] == list(range(len(log.can_rx)))
+    old = tmp_path / "before_batching.mcap"
+    assert _as_single_frame_log(run180.files[0], old) == len(log.can_rx)
+    old_log = read_log([old])
+    assert old_log.can_rx == log.can_rx
+    with open(old, "rb") as f:
+        old_summary = make_reader(f).get_summary()
+    assert {s.name for s in old_summary.schemas.values()} >= {"agv.CanFrame"}
+    rc, s = replay_json(capsys, old)
+    assert rc == 0 and s["match"] is True and s["replayed"] == 180 and s["input_differences"] == 0

@@ -18,8 +18,8 @@ class ChannelSpec:
 
 CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec("/lidar/telegram", "agv.LidarTelegram", "raw LMS111 telegrams as received (replay input)"),
-    ChannelSpec("/can/rx", "agv.CanFrame", "raw CAN frames received (replay input)"),
-    ChannelSpec("/can/tx", "agv.CanFrame", "raw CAN frames sent"),
+    ChannelSpec("/can/rx", "agv.CanFrames", "raw CAN frames received, in batches (one message per tick; replay input)"),
+    ChannelSpec("/can/tx", "agv.CanFrames", "raw CAN frames sent, in batches (one message per tick)"),
     ChannelSpec("/scan", "foxglove.LaserScan", "decoded scans, robot frame base_link"),
     ChannelSpec("/pose", "foxglove.PoseInFrame", "pose estimate in the map frame"),
     ChannelSpec("/tf", "foxglove.FrameTransform", "map -> base_link from the pose estimate"),

@@ -177,13 +177,12 @@ def lidar_telegram(raw: bytes, stamp: float, t_ns: int, dialect: str = "cola-a",
     return out
 
 
-def can_frame(direction: str, msg: Any, stamp: float, t_ns: int, seq: Optional[int] = None) -> dict:
-    """agv.CanFrame from a ``can.Message`` (duck-typed); ``seq`` numbers the frames per channel."""
+def can_frame_entry(msg: Any, stamp: float, seq: Optional[int] = None) -> dict:
+    """One frame of an agv.CanFrames batch from a ``can.Message`` (duck-typed): ``stamp`` its
+    receipt or send time (s, runtime clock), ``seq`` its number on the channel."""
     data = bytes(msg.data or b"")
     out = {
-        "timestamp": time_of(t_ns),
         "stamp": float(stamp),
-        "direction": direction,
         "id": int(msg.arbitration_id),
         "extended": bool(msg.is_extended_id),
         "remote": bool(getattr(msg, "is_remote_frame", False)),
@@ -195,6 +194,15 @@ def can_frame(direction: str, msg: Any, stamp: float, t_ns: int, seq: Optional[i
     if seq is not None:
         out["seq"] = int(seq)
     return out
+
+
+def can_frames(direction: str, frames: Sequence[dict], t_ns: int) -> dict:
+    """agv.CanFrames: ``frames`` (from :func:`can_frame_entry`, in order) of one direction ("rx"
+    or "tx"); ``t_ns`` the first frame's wall-clock time, which is also the message's log time.
+
+    One message per batch instead of one agv.CanFrame per frame: at ~230 frames/s the per-message
+    cost of the MCAP writer was most of what recording raw CAN traffic cost."""
+    return {"timestamp": time_of(t_ns), "direction": direction, "frames": list(frames)}
 
 
 def velocity_command(cmd: VelocityCommand, stamp: float, t_ns: int, planner_cmd: Optional[VelocityCommand] = None,

@@ -12,6 +12,11 @@ received CAN frames) may use ``recorder.essential_reserve`` more entries beyond
 ``recorder.queue_size``, so a burst of other messages never costs replay its inputs. The writer thread turns values
 into JSON (:mod:`agv_runtime.recorder.messages`), writes MCAP with the ``mcap`` library and:
 
+* writes raw CAN frames in batches (``agv.CanFrames``): the frames of one direction drained
+  in one go (the loop kicks once per tick: one ``/can/rx`` and one ``/can/tx`` message per tick)
+  become one message, closed early at :data:`CAN_BATCH_MAX_FRAMES` frames and always before
+  housekeeping (chunk flush, rotation) and close, so a frame waits no longer than any other
+  message and lands in exactly one file;
 * closes a chunk once it holds ``chunk_size`` bytes or its first message is ``chunk_max_age``
   old, flushes (and optionally fsyncs) it, so a crash loses well under a second;
 * rotates to a new file past ``max_file_bytes`` or ``max_file_seconds``; every file starts with
@@ -51,6 +56,11 @@ _log = logging.getLogger(__name__)
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _STOP = object()
 _MAP = "/map"
+_CAN_TOPICS = ("/can/rx", "/can/tx")
+_DIRECTION = {"/can/rx": "rx", "/can/tx": "tx"}
+
+CAN_BATCH_MAX_FRAMES = 256
+"""A CAN batch message is closed once it holds this many frames (~1 s of traffic; ~25 KB JSON)."""
 
 
 class RecorderState(str, enum.Enum):
@@ -73,12 +83,14 @@ class RecorderStatus:
     error: Optional[str]
     dropped_by_topic: tuple[tuple[str, int], ...] = ()
     queued: int = 0
+    can_frames: int = 0  # raw CAN frames written (in ``messages`` one batch counts once)
 
     def as_dict(self) -> dict:
         return {"state": self.state.value, "file": self.file, "files": self.files, "messages": self.messages,
                 "dropped": self.dropped, "encode_errors": self.encode_errors,
                 "bytes_written": self.bytes_written, "error": self.error,
-                "dropped_by_topic": dict(self.dropped_by_topic), "queued": self.queued}
+                "dropped_by_topic": dict(self.dropped_by_topic), "queued": self.queued,
+                "can_frames": self.can_frames}
 
 
 def _default_disk_free(path: Path) -> int:
@@ -94,6 +106,9 @@ class McapRecorder:
     ``opener(path)`` and ``disk_free(dir)`` exist so tests can inject a failing disk.
     ``wake_per_message``: wake the writer on every message (default), or only on :meth:`kick`
     and its own poll (the control loop: one wake-up per tick, after the tick).
+    ``messages`` counts MCAP messages (a CAN batch once), ``dropped`` and ``dropped_by_topic``
+    count what was refused at the queue (every CAN frame singly), ``can_frames`` the frames
+    written.
     """
 
     def __init__(
@@ -137,6 +152,7 @@ class McapRecorder:
         self.dropped = 0
         self.messages = 0
         self.encode_errors = 0
+        self.can_frames = 0
         self.files: list[Path] = []
         self._bytes_done = 0
         # Writer-thread state.
@@ -148,6 +164,8 @@ class McapRecorder:
         self._last_disk_check = -1e18
         self._map_msg: Optional[tuple[int, bytes]] = None
         self._seq = 0
+        self._can_batch: dict[str, list[dict]] = {t: [] for t in _CAN_TOPICS}  # frame entries, in order
+        self._can_batch_stamp: dict[str, float] = {}  # the first frame's stamp per open batch
 
     # ---- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -178,7 +196,7 @@ class McapRecorder:
         current = str(self.files[-1]) if self.files else None
         return RecorderStatus(self._state, current, len(self.files), self.messages, self.dropped,
                               self.encode_errors, self._bytes_done, self._error,
-                              tuple(sorted(self.dropped_by_topic.items())), len(self._queue))
+                              tuple(sorted(self.dropped_by_topic.items())), len(self._queue), self.can_frames)
 
     @property
     def recording(self) -> bool:
@@ -219,7 +237,7 @@ class McapRecorder:
         """``direction`` "rx" (from the bus) or "tx" (sent); ``msg`` a ``can.Message``; ``seq``
         its number on that channel."""
         topic = "/can/rx" if direction == "rx" else "/can/tx"
-        return self._put(topic, stamp, _can, direction, msg, stamp, seq)
+        return self._put(topic, stamp, _CAN_FRAME, msg, seq)
 
     def record_tick(self, body: dict | Callable[[], dict], stamp: float) -> bool:
         """``/runtime/tick``: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`, or a
@@ -290,6 +308,8 @@ class McapRecorder:
                     self._write(item)
                 else:
                     self._wake.set()  # more queued: go round again at once
+                # CAN batches end with the drain: before a chunk flush, a rotation or the end.
+                self._write_can_batches()
                 if not stop:
                     self._housekeeping()
             self._finish_file()
@@ -298,6 +318,9 @@ class McapRecorder:
 
     def _write(self, item: tuple) -> None:
         topic, stamp, builder, args = item
+        if builder is _CAN_FRAME:
+            self._add_can_frame(topic, stamp, *args)
+            return
         t_ns = self._t_ns(stamp)
         try:
             data = msgs.encode(builder(t_ns, *args))
@@ -309,6 +332,39 @@ class McapRecorder:
         if topic == _MAP:
             self._map_msg = (t_ns, data)
         self._add(topic, t_ns, data)
+
+    def _add_can_frame(self, topic: str, stamp: float, msg: Any, seq: Optional[int]) -> None:
+        try:
+            entry = msgs.can_frame_entry(msg, stamp, seq)
+        except Exception as exc:
+            self.encode_errors += 1
+            if self.encode_errors <= 3:
+                _log.warning("MCAP: cannot encode a %s frame: %s", topic, exc)
+            return
+        batch = self._can_batch[topic]
+        if not batch:
+            self._can_batch_stamp[topic] = stamp
+        batch.append(entry)
+        if len(batch) >= CAN_BATCH_MAX_FRAMES:
+            self._write_can_batch(topic)
+
+    def _write_can_batches(self) -> None:
+        for topic in _CAN_TOPICS:
+            if self._can_batch[topic]:
+                self._write_can_batch(topic)
+
+    def _write_can_batch(self, topic: str) -> None:
+        frames = self._can_batch[topic]
+        self._can_batch[topic] = []
+        t_ns = self._t_ns(self._can_batch_stamp[topic])
+        try:
+            data = msgs.encode(msgs.can_frames(_DIRECTION[topic], frames, t_ns))
+        except Exception as exc:  # e.g. a NaN stamp: the whole batch is lost, counted per frame
+            self.encode_errors += len(frames)
+            _log.warning("MCAP: cannot encode a %s batch of %d frames: %s", topic, len(frames), exc)
+            return
+        self._add(topic, t_ns, data)
+        self.can_frames += len(frames)
 
     def _add(self, topic: str, t_ns: int, data: bytes) -> None:
         assert self._writer is not None
@@ -438,8 +494,9 @@ def _lidar(t_ns, raw, stamp, dialect, seq):
     return msgs.lidar_telegram(raw, stamp, t_ns, dialect, seq)
 
 
-def _can(t_ns, direction, msg, stamp, seq):
-    return msgs.can_frame(direction, msg, stamp, t_ns, seq)
+def _CAN_FRAME(*_args):
+    """Marks a raw CAN frame in the queue: the writer adds it to its topic's batch (never called)."""
+    raise AssertionError("CAN frames are batched, not built one by one")
 
 
 def _tick(t_ns, body):

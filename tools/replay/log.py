@@ -1,7 +1,8 @@
 """Read what replay needs from one recording (one MCAP file, or a rotated series in order).
 
 Topics (agv_runtime/recorder/channels.py): ``/runtime/tick`` (agv.RuntimeTick), ``/lidar/telegram``
-(raw telegrams, numbered by ``seq``), ``/can/rx`` (raw received frames, numbered by ``seq``),
+(raw telegrams, numbered by ``seq``), ``/can/rx`` (raw received frames, numbered by ``seq``: batches
+of ``agv.CanFrames``, or one ``agv.CanFrame`` per message in recordings made before batching),
 ``/map`` (foxglove.Grid) and the ``run`` metadata (the effective config,
 agv_runtime/runtime/run_metadata.py). Only telegrams some tick refers to are kept in memory.
 
@@ -139,6 +140,26 @@ def _plan_path(body: dict) -> Optional[np.ndarray]:
     return None
 
 
+def _can_rx(path: Path, body: dict, log_time: int, out: list[CanRx]) -> None:
+    """Append the frames of one /can/rx message: an agv.CanFrames batch (``frames``) or, from
+    an older recording, a single agv.CanFrame (the frame's fields at the top level)."""
+    frames = body.get("frames")
+    if frames is None:
+        frames = (body,)
+    elif not isinstance(frames, list):
+        raise LogError(f"{path}: /can/rx message at log time {log_time} ns: 'frames' is not a list")
+    try:
+        for fr in frames:
+            seq = fr.get("seq")
+            if seq is None:
+                raise LogError(f"{path}: /can/rx frames carry no seq (recorded by a runtime without replay support)")
+            out.append(CanRx(int(seq), int(fr["id"]), base64.b64decode(fr["data"]), float(fr["stamp"]),
+                             bool(fr.get("extended")), bool(fr.get("remote")), bool(fr.get("error"))))
+    except (KeyError, TypeError, ValueError, AttributeError) as exc:
+        raise LogError(f"{path}: /can/rx message at log time {log_time} ns is not an agv.CanFrames "
+                       f"or agv.CanFrame: {type(exc).__name__}: {exc}") from None
+
+
 def _messages(reader, topics: Sequence[str]) -> Iterator:
     yield from reader.iter_messages(topics=list(topics), log_time_order=True)
 
@@ -180,11 +201,7 @@ def read_log(paths: Sequence[str | Path]) -> LogContents:
                         raise LogError(f"{p}: tick at log time {msg.log_time} ns: {exc}") from None
                     tick_ns.append(msg.log_time)
                 elif topic == "/can/rx":
-                    if "seq" not in body:
-                        raise LogError(f"{p}: /can/rx frames carry no seq (recorded by a runtime without replay support)")
-                    can_rx.append(CanRx(int(body["seq"]), int(body["id"]), base64.b64decode(body["data"]),
-                                        float(body["stamp"]), bool(body.get("extended")), bool(body.get("remote")),
-                                        bool(body.get("error"))))
+                    _can_rx(p, body, msg.log_time, can_rx)
                 elif topic == "/plan":
                     path = _plan_path(body)
                     if path is not None:
