@@ -18,6 +18,8 @@ import can
 import jsonschema
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from agv_runtime.cli import main as cli_main
@@ -628,3 +630,31 @@ def test_can_traffic_costs_about_two_messages_per_tick_not_one_per_frame(tmp_pat
     assert status.messages == len(rx) + len(tx) + 2 * ticks  # + /pose and /tf
     assert [f["seq"] for b in rx for f in b["frames"]] == list(range(16 * ticks))
     assert [f["seq"] for b in tx for f in b["frames"]] == list(range(2 * ticks))
+
+
+@settings(max_examples=300, deadline=None)
+@given(arb=st.integers(0, 0x1FFFFFFF), extended=st.booleans(), remote=st.booleans(), error=st.booleans(),
+       fd=st.booleans(), data=st.binary(max_size=64),
+       stamp=st.floats(allow_nan=False, allow_infinity=False, width=64), seq=st.none() | st.integers(0, 2**40))
+def test_can_frame_json_is_what_the_json_encoder_makes_of_the_frame(arb, extended, remote, error, fd, data, stamp, seq):
+    msg = can.Message(arbitration_id=arb, is_extended_id=extended, is_remote_frame=remote, is_error_frame=error,
+                      is_fd=fd, data=data, check=False)
+    text = msgs.can_frame_json(msg, stamp, seq)
+    want = {"stamp": stamp, "id": arb, "extended": extended, "remote": remote, "error": error, "fd": fd,
+            "dlc": msg.dlc, "data": base64.b64encode(bytes(msg.data)).decode("ascii")}  # a remote frame has none
+    if seq is not None:
+        want["seq"] = seq
+    assert text.encode() == msgs.encode(want)  # byte for byte, key order included
+    body = json.loads(msgs.can_frames("tx", [text, text], 5 * 10**18 + 7))
+    jsonschema.validate(body, schema_json("agv.CanFrames"))
+    assert body == {"timestamp": {"sec": 5 * 10**9, "nsec": 7}, "direction": "tx", "frames": [want, want]}
+
+
+def test_a_non_finite_can_stamp_is_an_encode_error_of_that_frame_only(tmp_path: Path):
+    rec = McapRecorder(cfg(), tmp_path)
+    rec.start()
+    for k, stamp in enumerate([1.0, float("nan"), 1.2]):
+        rec.record_can_frame("rx", frame(k), stamp, seq=k)
+    status = rec.close()
+    assert status.encode_errors == 1 and status.can_frames == 2
+    assert [f["seq"] for b in can_batches(rec.files[0], "/can/rx") for f in b["frames"]] == [0, 2]
