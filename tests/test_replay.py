@@ -149,7 +149,7 @@ def _as_single_frame_log(src: Path, dst: Path) -> int:
     """``src`` rewritten as a runtime before CAN batching recorded it: every frame of a /can/rx or
     /can/tx agv.CanFrames batch becomes its own agv.CanFrame message (log time = the frame's,
     from its stamp and the file's clock offset); everything else is copied. Returns the frames."""
-    old_schema = schema_json("agv.CanFrame")
+    old_schema = jsonschema.Draft7Validator(schema_json("agv.CanFrame"))
     frames = 0
     with open(src, "rb") as f, open(dst, "wb") as out:
         reader = make_reader(f)
@@ -176,7 +176,7 @@ def _as_single_frame_log(src: Path, dst: Path) -> int:
             for fr in batch["frames"]:
                 t_ns = int(round(fr["stamp"] * 1e9)) + offset
                 body = {"timestamp": {"sec": t_ns // 10**9, "nsec": t_ns % 10**9}, "direction": batch["direction"], **fr}
-                jsonschema.validate(body, old_schema)
+                old_schema.validate(body)
                 w.add_message(channel_ids[ch.id], t_ns, json.dumps(body).encode(), t_ns)
                 frames += 1
         w.finish()

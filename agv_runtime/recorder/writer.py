@@ -60,7 +60,7 @@ _CAN_TOPICS = ("/can/rx", "/can/tx")
 _DIRECTION = {"/can/rx": "rx", "/can/tx": "tx"}
 
 CAN_BATCH_MAX_FRAMES = 256
-"""A CAN batch message is closed once it holds this many frames (~1 s of traffic; ~25 KB JSON)."""
+"""A CAN batch message is closed once it holds this many frames (~1 s of traffic; ~30 KB of JSON)."""
 
 
 class RecorderState(str, enum.Enum):
