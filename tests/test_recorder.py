@@ -636,16 +636,15 @@ def test_can_traffic_costs_about_two_messages_per_tick_not_one_per_frame(tmp_pat
 @given(arb=st.integers(0, 0x1FFFFFFF), extended=st.booleans(), remote=st.booleans(), error=st.booleans(),
        fd=st.booleans(), data=st.binary(max_size=64),
        stamp=st.floats(allow_nan=False, allow_infinity=False, width=64), seq=st.none() | st.integers(0, 2**40))
-def test_can_frame_json_is_what_the_json_encoder_makes_of_the_frame(arb, extended, remote, error, fd, data, stamp, seq):
+def test_a_can_frame_batch_holds_every_field_of_each_frame(arb, extended, remote, error, fd, data, stamp, seq):
     msg = can.Message(arbitration_id=arb, is_extended_id=extended, is_remote_frame=remote, is_error_frame=error,
                       is_fd=fd, data=data, check=False)
-    text = msgs.can_frame_json(msg, stamp, seq)
+    entry = msgs.can_frame_entry(msg, stamp, seq)
     want = {"stamp": stamp, "id": arb, "extended": extended, "remote": remote, "error": error, "fd": fd,
             "dlc": msg.dlc, "data": base64.b64encode(bytes(msg.data)).decode("ascii")}  # a remote frame has none
     if seq is not None:
         want["seq"] = seq
-    assert text.encode() == msgs.encode(want)  # byte for byte, key order included
-    body = json.loads(msgs.can_frames("tx", [text, text], 5 * 10**18 + 7))
+    body = json.loads(msgs.encode(msgs.can_frames("tx", [entry, entry], 5 * 10**18 + 7)))
     jsonschema.validate(body, schema_json("agv.CanFrames"))
     assert body == {"timestamp": {"sec": 5 * 10**9, "nsec": 7}, "direction": "tx", "frames": [want, want]}
 

@@ -177,40 +177,38 @@ def lidar_telegram(raw: bytes, stamp: float, t_ns: int, dialect: str = "cola-a",
     return out
 
 
-_JSON_BOOL = ("false", "true")
-
-
-def can_frame_json(msg: Any, stamp: float, seq: Optional[int] = None) -> str:
-    """One frame of an agv.CanFrames batch, as compact JSON text, from a ``can.Message``
-    (duck-typed): ``stamp`` its receipt or send time (s, runtime clock), ``seq`` its number on
-    the channel. The text is exactly what :func:`encode` makes of the object ``{"stamp", "id",
-    "extended", "remote", "error", "fd", "dlc", "data" (base64), "seq"}``; it is formatted
-    directly because ~230 frames/s made the generic encoder's walk the writer's biggest cost
-    after batching. Raises ValueError for a non-finite stamp (JSON has no NaN)."""
+def can_frame_entry(msg: Any, stamp: float, seq: Optional[int] = None) -> dict:
+    """One frame of an agv.CanFrames batch from a ``can.Message`` (duck-typed): ``stamp`` its
+    receipt or send time (s, runtime clock), ``seq`` its number on the channel. Raises ValueError
+    for a non-finite stamp (JSON has no NaN; the frame is counted as an encode error)."""
     stamp = float(stamp)
     if not math.isfinite(stamp):
         raise ValueError(f"CAN frame stamp {stamp!r} is not finite")
     data = bytes(msg.data or b"")
-    tail = "}" if seq is None else f',"seq":{int(seq)}}}'
-    return (f'{{"stamp":{stamp!r},"id":{int(msg.arbitration_id)},'
-            f'"extended":{_JSON_BOOL[bool(msg.is_extended_id)]},'
-            f'"remote":{_JSON_BOOL[bool(getattr(msg, "is_remote_frame", False))]},'
-            f'"error":{_JSON_BOOL[bool(getattr(msg, "is_error_frame", False))]},'
-            f'"fd":{_JSON_BOOL[bool(getattr(msg, "is_fd", False))]},'
-            f'"dlc":{int(getattr(msg, "dlc", len(data)))},"data":"{_b64(data)}"{tail}')
+    out = {
+        "stamp": stamp,
+        "id": int(msg.arbitration_id),
+        "extended": bool(msg.is_extended_id),
+        "remote": bool(getattr(msg, "is_remote_frame", False)),
+        "error": bool(getattr(msg, "is_error_frame", False)),
+        "fd": bool(getattr(msg, "is_fd", False)),
+        "dlc": int(getattr(msg, "dlc", len(data))),
+        "data": _b64(data),
+    }
+    if seq is not None:
+        out["seq"] = int(seq)
+    return out
 
 
-def can_frames(direction: str, frames_json: Sequence[str], t_ns: int) -> bytes:
-    """agv.CanFrames, encoded: ``frames_json`` (from :func:`can_frame_json`, in order) of one
-    direction ("rx" or "tx"); ``t_ns`` the first frame's wall-clock time, which is also the
-    message's log time.
+def can_frames(direction: str, frames: Sequence[dict], t_ns: int) -> dict:
+    """agv.CanFrames: ``frames`` (from :func:`can_frame_entry`, in order) of one direction ("rx"
+    or "tx"); ``t_ns`` the first frame's wall-clock time, which is also the message's log time.
 
     One message per batch instead of one agv.CanFrame per frame: at ~230 frames/s the MCAP
     writer's per-message cost was most of what recording raw CAN traffic cost."""
     if direction not in ("rx", "tx"):
         raise ValueError(f"CAN direction {direction!r} is not 'rx' or 'tx'")
-    head = encode({"timestamp": time_of(t_ns), "direction": direction})
-    return b"".join((head[:-1], b',"frames":[', ",".join(frames_json).encode("ascii"), b"]}"))
+    return {"timestamp": time_of(t_ns), "direction": direction, "frames": list(frames)}
 
 
 def velocity_command(cmd: VelocityCommand, stamp: float, t_ns: int, planner_cmd: Optional[VelocityCommand] = None,

@@ -164,7 +164,7 @@ class McapRecorder:
         self._last_disk_check = -1e18
         self._map_msg: Optional[tuple[int, bytes]] = None
         self._seq = 0
-        self._can_batch: dict[str, list[str]] = {t: [] for t in _CAN_TOPICS}  # frames' JSON, in order
+        self._can_batch: dict[str, list[dict]] = {t: [] for t in _CAN_TOPICS}  # frames, in order
         self._can_batch_stamp: dict[str, float] = {}  # the first frame's stamp per open batch
 
     # ---- lifecycle -------------------------------------------------------------------------
@@ -335,7 +335,7 @@ class McapRecorder:
 
     def _add_can_frame(self, topic: str, stamp: float, msg: Any, seq: Optional[int]) -> None:
         try:
-            entry = msgs.can_frame_json(msg, stamp, seq)
+            entry = msgs.can_frame_entry(msg, stamp, seq)
         except Exception as exc:
             self.encode_errors += 1
             if self.encode_errors <= 3:
@@ -358,7 +358,7 @@ class McapRecorder:
         self._can_batch[topic] = []
         t_ns = self._t_ns(self._can_batch_stamp[topic])
         try:
-            data = msgs.can_frames(_DIRECTION[topic], frames, t_ns)
+            data = msgs.encode(msgs.can_frames(_DIRECTION[topic], frames, t_ns))
         except Exception as exc:  # not expected (each frame is checked): the batch is lost, counted per frame
             self.encode_errors += len(frames)
             _log.warning("MCAP: cannot encode a %s batch of %d frames: %s", topic, len(frames), exc)
