@@ -31,6 +31,14 @@ for _i, _c in enumerate(b"0123456789ABCDEF"):
 for _i, _c in enumerate(b"abcdef"):
     _HEX_LUT[_c] = 10 + _i
 
+# bytes.translate table: hex digit -> its value, space -> 0, anything else -> 255.
+_DIGIT_TABLE = _HEX_LUT.tobytes()[:0x20] + b"\x00" + _HEX_LUT.tobytes()[0x21:]
+_HEX_DIGITS_AND_SPACE = _HEX_DIGITS + b" "
+# Per array width in hex digits: digit offsets from a token's end (column), place values.
+_RIGHT_ALIGN = {w: (np.arange(w, dtype=np.int64) - w)[:, None] for w in (2, 4, 8)}
+_PLACE_VALUES = {w: (16 ** np.arange(w - 1, -1, -1)).astype(dt) for w, dt in ((2, np.uint8), (4, np.uint16), (8, np.uint32))}
+_F32 = struct.Struct(">f")
+
 _UNSIGNED_MAX = {"u8": 0xFF, "byte": 0xFF, "u16": 0xFFFF, "u32": 0xFFFFFFFF}
 _ARRAY_DTYPES = {8: np.uint8, 16: np.uint16, 32: np.uint32}
 
@@ -264,49 +272,44 @@ class ColaBReader:
 class ColaAReader:
     """Reads space-separated CoLa A tokens from ``buf`` beginning at byte ``pos``.
 
-    The token boundaries are found once with numpy; offsets in errors are ``base + byte index``.
+    A byte cursor: ``_p`` is where the next token starts (``len(buf) + 1`` once the last token
+    is consumed), so a scalar field costs one ``find`` and a slice and an error's offset is
+    ``base + _p``, exact with no token table. Data arrays are decoded with numpy over their
+    contiguous byte region. The token model is that of ``buf[pos:].split(b" ")`` (no tokens
+    when ``pos >= len(buf)``): two spaces make an empty token, which every field rejects.
     """
 
     def __init__(self, buf: bytes, pos: int = 0, base: int = 0):
         self.buf = buf
         self.base = base
-        arr = np.frombuffer(buf, dtype=np.uint8)
-        self._arr = arr
-        sp = np.flatnonzero(arr[pos:] == 0x20) + pos
-        n = sp.size + 1
-        self.starts = np.empty(n, dtype=np.int64)
-        self.ends = np.empty(n, dtype=np.int64)
-        self.starts[0] = pos
-        self.starts[1:] = sp + 1
-        self.ends[:-1] = sp
-        self.ends[-1] = len(buf)
-        self.i = 0
-        if pos >= len(buf):
-            self.i = n  # nothing to read
+        self._n = len(buf)
+        self._p = pos if pos < len(buf) else len(buf) + 1
 
-    @property
-    def ntokens(self) -> int:
-        return self.starts.size
+    def _tokens_left(self) -> int:
+        p = self._p
+        return 0 if p > self._n else self.buf.count(b" ", p) + 1
 
     def offset(self) -> int:
-        if self.i < self.starts.size:
-            return self.base + int(self.starts[self.i])
-        return self.base + len(self.buf)
+        return self.base + min(self._p, self._n)
 
     def _token(self, what: str) -> tuple[bytes, int]:
-        i = self.i
-        if i >= self.starts.size:
-            raise DecodeError(self.base + len(self.buf), f"telegram ends before {what}")
-        s, e = int(self.starts[i]), int(self.ends[i])
-        if s == e:
-            raise DecodeError(self.base + s, f"empty token (two spaces) where {what} was expected")
-        self.i = i + 1
-        return self.buf[s:e], s
+        p = self._p
+        n = self._n
+        if p > n:
+            raise DecodeError(self.base + n, f"telegram ends before {what}")
+        e = self.buf.find(b" ", p)
+        if e < 0:
+            e = n
+        if e == p:  # two spaces, or a trailing space (an empty last token)
+            raise DecodeError(self.base + p, f"empty token (two spaces) where {what} was expected")
+        self._p = e + 1
+        return self.buf[p:e], p
 
     def _number(self, what: str) -> tuple[int, bool, int]:
         """(value, was_signed_decimal, byte offset)."""
         tok, s = self._token(what)
-        if tok[:1] in (b"+", b"-"):
+        c = tok[0]
+        if c == 0x2B or c == 0x2D:  # "+" / "-": a signed decimal (requests)
             digits = tok[1:]
             if not digits or not digits.isdigit():
                 raise DecodeError(self.base + s, f"bad decimal number {tok!r} for {what}")
@@ -315,22 +318,35 @@ class ColaAReader:
             raise DecodeError(self.base + s, f"bad hex number {tok[:16]!r} for {what}")
         return int(tok, 16), False, s
 
-    def _unsigned(self, kind: str, what: str) -> int:
-        v, _, s = self._number(what)
-        if not 0 <= v <= _UNSIGNED_MAX[kind]:
+    def _unsigned(self, limit: int, kind: str, what: str) -> int:
+        # _token and _number inlined for the common case (an uppercase hex reply token): this is
+        # called ~35 times per scan telegram.
+        p = self._p
+        buf = self.buf
+        e = buf.find(b" ", p)
+        if e < 0:
+            e = self._n
+        tok = buf[p:e]
+        if e <= p or tok[0] == 0x2B or tok[0] == 0x2D or len(tok) > 8 or tok.translate(None, _HEX_DIGITS):
+            v, _, s = self._number(what)  # the exact errors, and signed decimals
+        else:
+            self._p = e + 1
+            v = int(tok, 16)
+            s = p
+        if not 0 <= v <= limit:
             raise DecodeError(self.base + s, f"{what} value {v} does not fit {kind}")
         return v
 
     def u8(self, what: str = "uint8") -> int:
-        return self._unsigned("u8", what)
+        return self._unsigned(0xFF, "u8", what)
 
     byte = u8
 
     def u16(self, what: str = "uint16") -> int:
-        return self._unsigned("u16", what)
+        return self._unsigned(0xFFFF, "u16", what)
 
     def u32(self, what: str = "uint32") -> int:
-        return self._unsigned("u32", what)
+        return self._unsigned(0xFFFFFFFF, "u32", what)
 
     def i32(self, what: str = "int32") -> int:
         v, decimal, s = self._number(what)
@@ -344,7 +360,7 @@ class ColaAReader:
         tok, s = self._token(what)
         if len(tok) != 8 or tok.translate(None, _HEX_DIGITS):
             raise DecodeError(self.base + s, f"{what} must be 8 hex digits, got {tok[:16]!r}")
-        return struct.unpack(">f", bytes.fromhex(tok.decode()))[0]
+        return _F32.unpack(int(tok, 16).to_bytes(4, "big"))[0]
 
     def string(self, what: str = "string", max_len: int | None = None) -> str:
         n, _, s = self._number(what + " length")
@@ -352,19 +368,15 @@ class ColaAReader:
             raise DecodeError(self.base + s, f"{what} length {n} out of range")
         if n == 0:
             return ""
-        start = int(self.ends[self.i - 1]) + 1
+        start = self._p  # one past the length token's end (len(buf) + 1 if it was the last)
         stop = start + n
-        if stop > len(self.buf):
+        size = self._n
+        if stop > size:
             raise DecodeError(self.base + start, f"telegram ends inside {what} ({n} characters declared)")
-        if stop < len(self.buf) and self.buf[stop] != 0x20:
+        if stop < size and self.buf[stop] != 0x20:
             raise DecodeError(self.base + stop, f"{what} is longer than its declared length {n}")
-        text = self.buf[start:stop].decode("latin-1")
-        nxt = stop + 1
-        if nxt > len(self.buf):
-            self.i = self.starts.size
-        else:
-            self.i = int(np.searchsorted(self.starts, nxt))
-        return text
+        self._p = stop + 1
+        return self.buf[start:stop].decode("latin-1")
 
     def fixed(self, n: int, what: str = "characters") -> str:
         tok, s = self._token(what)
@@ -373,38 +385,61 @@ class ColaAReader:
         return tok.decode("latin-1")
 
     def array(self, n: int, bits: int, what: str = "data") -> np.ndarray:
-        """n hex tokens as unsigned ``bits``-bit values (vectorised)."""
-        i = self.i
+        """n hex tokens as unsigned ``bits``-bit values (vectorised over the tokens' bytes).
+
+        Errors, in this order: too few tokens left (offset: end of telegram), the first token
+        that is empty or longer than ``bits // 4`` digits, the first token with a non-hex byte.
+        """
+        dtype = _ARRAY_DTYPES[bits]
         if n == 0:
-            return np.zeros(0, dtype=_ARRAY_DTYPES[bits])
-        if i + n > self.starts.size:
-            raise DecodeError(self.base + len(self.buf), f"telegram ends inside {what} ({n} values declared, {self.starts.size - i} tokens left)")
-        s = self.starts[i : i + n]
-        e = self.ends[i : i + n]
-        lengths = e - s
+            return np.zeros(0, dtype=dtype)
+        p = self._p
+        size = self._n
         width = bits // 4
-        bad = (lengths < 1) | (lengths > width)
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise DecodeError(self.base + int(s[k]), f"{what}[{k}] is not a {bits}-bit hex value")
-        cols = np.arange(width, dtype=np.int64)
-        idx = e[:, None] - 1 - cols[None, :]
-        use = cols[None, :] < lengths[:, None]
-        digits = _HEX_LUT[self._arr[np.where(use, idx, s[:, None])]]
-        if (digits[use] == 255).any():
-            k = int(np.argmax(((digits == 255) & use).any(axis=1)))
-            raise DecodeError(self.base + int(s[k]), f"{what}[{k}] has a non-hex character")
-        digits = np.where(use, digits, 0).astype(np.uint32)
-        values = (digits << (4 * cols.astype(np.uint32))[None, :]).sum(axis=1, dtype=np.uint32)
-        self.i = i + n
-        return values.astype(_ARRAY_DTYPES[bits])
+        if p > size:
+            raise DecodeError(self.base + size, f"telegram ends inside {what} ({n} values declared, 0 tokens left)")
+        arr = np.frombuffer(self.buf, dtype=np.uint8)
+        # n valid tokens and their separators fit in n * (width + 1) bytes; look further only
+        # when they do not (a token too long, or the telegram ends inside the array).
+        limit = min(size, p + n * (width + 1))
+        sp = (arr[p:limit] == 0x20).nonzero()[0]
+        if sp.size < n and limit < size:
+            limit = size
+            sp = (arr[p:] == 0x20).nonzero()[0]
+        if sp.size < n - 1:
+            raise DecodeError(self.base + size, f"telegram ends inside {what} ({n} values declared, {sp.size + 1} tokens left)")
+        end = int(sp[n - 1]) if sp.size >= n else limit - p  # region end, relative to p
+        # starts[k]: where token k starts, relative to p; starts[n] = end + 1.
+        starts = np.empty(n + 1, dtype=np.int64)
+        starts[0] = 0
+        np.add(sp[: n - 1], 1, out=starts[1:n])
+        starts[n] = end + 1
+        spans = starts[1:] - starts[:-1]  # token length + 1
+        if np.minimum.reduce(spans) < 2 or np.maximum.reduce(spans) > width + 1:
+            k = int(np.argmax((spans < 2) | (spans > width + 1)))
+            raise DecodeError(self.base + p + int(starts[k]), f"{what}[{k}] is not a {bits}-bit hex value")
+        region = self.buf[p : p + end]
+        if region.translate(None, _HEX_DIGITS_AND_SPACE):
+            bad = int(np.argmax(np.frombuffer(region.translate(_DIGIT_TABLE), dtype=np.uint8) == 255))
+            k = int(np.searchsorted(starts, bad, side="right")) - 1
+            raise DecodeError(self.base + p + int(starts[k]), f"{what}[{k}] has a non-hex character")
+        # Digit values, with the separator before each token as a 0 (index 0 stands for the one
+        # before the first token). Right-aligned digit c of token k (c = width - 1 the last) is
+        # at index starts[k + 1] - width + c; indices before the token are clamped onto its
+        # separator, which gives the leading zeros.
+        digits = np.frombuffer((b" " + region).translate(_DIGIT_TABLE), dtype=np.uint8)
+        idx = _RIGHT_ALIGN[width] + starts[1:]  # (width, n)
+        np.maximum(idx, starts[:-1], out=idx)
+        values = _PLACE_VALUES[width] @ digits.take(idx)
+        self._p = p + end + 1
+        return values.astype(dtype, copy=False)
 
     def at_end(self) -> bool:
-        return self.i >= self.starts.size
+        return self._p > self._n
 
     def expect_end(self) -> None:
         if not self.at_end():
-            raise DecodeError(self.offset(), f"{self.starts.size - self.i} unexpected tokens after the last field")
+            raise DecodeError(self.offset(), f"{self._tokens_left()} unexpected tokens after the last field")
 
 
 def make_reader(dialect: Dialect, buf: bytes, pos: int = 0, base: int = 0):
