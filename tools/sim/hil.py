@@ -42,7 +42,7 @@ import numpy as np
 from agv_runtime.config import Config
 from agv_runtime.types import Pose2D
 from tools.sim.collision import ClearanceField, check_motion
-from tools.sim.fast import Progress
+from tools.sim.fast import CoreSettings, Progress
 from tools.sim.feed import LidarFeed
 from tools.sim.robot import DriveGeometry, RobotState, step_robot
 from tools.sim.scenario import Scenario, SimSummary, load_scenario, load_scenario_map, scenario_config
@@ -62,6 +62,10 @@ HilProgress = Progress
 
 # How long (s) the runtime may report "arrived" away from the true goal before the run ends.
 ARRIVED_HOLD = 1.0
+# The runtime stops on its pose *estimate*: an arrival it reports counts when the true centre is
+# within goal_tolerance + this (m), as in fast mode (the mock encoders and the simulated wheels
+# are sampled apart, so the estimate is a few centimetres off).
+ARRIVAL_SLACK = CoreSettings.arrival_slack
 
 
 @dataclass
@@ -409,7 +413,9 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                 break
             gx, gy = scn.goals[goal_idx]
             dist = math.hypot(gx - state.pose.x, gy - state.pose.y)
-            if dist < tol:
+            rep = ticks["last"]
+            says_arrived = rep is not None and rep.output.mode == "arrived"
+            if dist < tol or (says_arrived and dist < tol + ARRIVAL_SLACK):
                 goal_times.append(t)
                 goal_idx += 1
                 if goal_idx == len(scn.goals):
@@ -427,8 +433,7 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                 session.put(f"agv/{cfg.telemetry.robot_id}/cmd/goal", json.dumps({"x": nx, "y": ny}))
             # The robot thinks it has arrived but the truth is not within the tolerance (its pose
             # estimate is off by more): it will not move again, so end the run, not reached.
-            rep = ticks["last"]
-            if rep is not None and rep.output.mode == "arrived" and dist >= tol:
+            if says_arrived and dist >= tol + ARRIVAL_SLACK:
                 arrived_since = t if arrived_since is None else arrived_since
                 if t - arrived_since > ARRIVED_HOLD:
                     break
