@@ -193,3 +193,22 @@ def test_sd_notify_ready_watchdog_status_stopping(tmp_path):
     assert sum(m == "WATCHDOG=1" for m in msgs) >= 3
     assert any(m.startswith("STATUS=starting") for m in msgs)
     assert "STOPPING=1" in msgs[-1].splitlines()[0]
+
+
+@pytest.mark.parametrize("freeze", [True, False])
+def test_start_up_heap_is_frozen_out_of_the_collector_while_running(tmp_path, freeze):
+    import gc
+
+    async def body():
+        assert gc.get_freeze_count() == 0
+        async with AppRig(tmp_path, f"control.gc_freeze={str(freeze).lower()}") as rig:
+            assert await rig.until(lambda r: r.index >= 2, 5.0), "the loop never ticked"
+            frozen = gc.get_freeze_count()
+            if freeze:
+                # Everything alive after start-up (tens of thousands of objects: modules, the
+                # planner, the map, Zenoh) is out of the collector's reach while the loop runs.
+                assert frozen > 10_000
+            else:
+                assert frozen == 0
+        assert gc.get_freeze_count() == 0, "shutdown hands the objects back to the collector"
+    asyncio.run(body())

@@ -35,6 +35,7 @@ import asyncio
 import concurrent.futures
 import contextlib
 import functools
+import gc
 import logging
 import math
 import os
@@ -211,8 +212,15 @@ class RuntimeApp:
         switch_interval = sys.getswitchinterval()
         if self.cfg.control.gil_switch_interval > 0.0:
             sys.setswitchinterval(self.cfg.control.gil_switch_interval)
+        frozen = False
         try:
             self._compose(loop)
+            if self.cfg.control.gc_freeze:
+                # The start-up heap never becomes garbage; a full collection rescanning it took
+                # 30-40 ms with the GIL held (a stalled tick) each time the collector ran one.
+                gc.collect()
+                gc.freeze()
+                frozen = True
             loop_task = loop.create_task(self._control_loop(), name="agv-control-loop")
             self._tasks.append(loop_task)
             stopper = loop.create_task(self._stop.wait())
@@ -224,6 +232,8 @@ class RuntimeApp:
                 raise loop_task.exception()
         finally:
             await self._shutdown()
+            if frozen:
+                gc.unfreeze()
             sys.setswitchinterval(switch_interval)
             if self._install_signals:
                 for sig in (signal.SIGTERM, signal.SIGINT):

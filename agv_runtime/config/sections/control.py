@@ -24,6 +24,12 @@ class ControlConfig:
         doc="sys.setswitchinterval while the runtime runs: a thread holding the GIL (recorder, telemetry) "
             "gives it to the loop within this (s); 0 keeps Python's default (0.005)",
     )
+    gc_freeze: bool = spec(
+        True,
+        doc="after start-up, move every object alive then (modules, compiled planner, map, Zenoh) out of "
+            "the garbage collector's reach (gc.freeze): a full collection, which holds the GIL, then takes "
+            "~1 ms instead of ~30-40 ms; undone at shutdown",
+    )
     device_retry: float = spec(2.0, gt=0.0, le=60.0, doc="seconds between attempts to bring the drives up at start")
     stop_timeout: float = spec(
         1.5, gt=0.0, le=10.0, doc="SIGTERM/SIGINT: time allowed for wheels zero+disabled, LiDAR stop, MCAP finish (s)"
