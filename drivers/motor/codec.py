@@ -7,6 +7,7 @@ fields are little-endian (CiA 301).
 
 from __future__ import annotations
 
+import functools
 import struct
 from dataclasses import dataclass
 from enum import IntEnum
@@ -187,12 +188,19 @@ def pack_pdo(values: tuple[int, ...], dtypes: tuple[str, ...]) -> bytes:
     return b"".join(pack_value(v, t) for v, t in zip(values, dtypes, strict=True))
 
 
+@functools.lru_cache(maxsize=64)
+def pdo_struct(dtypes: tuple[str, ...]) -> struct.Struct:
+    """The little-endian layout of a PDO mapped as ``dtypes`` (compiled once per mapping: every
+    received TPDO, ~200/s, is unpacked with it)."""
+    return struct.Struct("<" + "".join(DATA_TYPES[t][0][1] for t in dtypes))
+
+
 def unpack_pdo(data: bytes, dtypes: tuple[str, ...]) -> Optional[tuple[int, ...]]:
     """Decode a PDO payload laid out as ``dtypes``; None when the length does not match."""
-    fmt = "<" + "".join(DATA_TYPES[t][0][1] for t in dtypes)
-    if len(data) != struct.calcsize(fmt):
+    layout = pdo_struct(dtypes)
+    if len(data) != layout.size:
         return None
-    return struct.unpack(fmt, bytes(data))
+    return layout.unpack(data)
 
 
 # --- EMCY (can_drive.md §1.5) ----------------------------------------------------------------

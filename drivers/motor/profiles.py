@@ -16,6 +16,7 @@ target velocities and the TPDOs carrying statusword, velocity actual and positio
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Optional
@@ -73,7 +74,7 @@ class PdoLayout:
     cob_id: int
     entries: tuple[PdoEntry, ...]
 
-    @property
+    @functools.cached_property
     def dtypes(self) -> tuple[str, ...]:
         return tuple(e.dtype for e in self.entries)
 
