@@ -56,8 +56,8 @@ _log = logging.getLogger(__name__)
 _COMPRESSION = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}
 _STOP = object()
 _MAP = "/map"
-_CAN_TOPICS = ("/can/rx", "/can/tx")
-_DIRECTION = {"/can/rx": "rx", "/can/tx": "tx"}
+_DIRECTION = {"/can/rx": "rx", "/can/tx": "tx"}  # the raw CAN topics, written in batches
+_CAN_TOPICS = tuple(_DIRECTION)
 
 CAN_BATCH_MAX_FRAMES = 256
 """A CAN batch message is closed once it holds this many frames (~1 s of traffic; ~30 KB of JSON)."""
@@ -165,7 +165,6 @@ class McapRecorder:
         self._map_msg: Optional[tuple[int, bytes]] = None
         self._seq = 0
         self._can_batch: dict[str, list[dict]] = {t: [] for t in _CAN_TOPICS}  # frames, in order
-        self._can_batch_stamp: dict[str, float] = {}  # the first frame's stamp per open batch
 
     # ---- lifecycle -------------------------------------------------------------------------
     def start(self) -> None:
@@ -208,7 +207,7 @@ class McapRecorder:
         if self._queue:
             self._wake.set()
 
-    def _put(self, topic: str, stamp: float, builder: Callable[..., dict], *args: Any) -> bool:
+    def _put(self, topic: str, stamp: float, builder: Optional[Callable[..., dict]], *args: Any) -> bool:
         if not self._accepting:
             return False
         try:
@@ -237,7 +236,7 @@ class McapRecorder:
         """``direction`` "rx" (from the bus) or "tx" (sent); ``msg`` a ``can.Message``; ``seq``
         its number on that channel."""
         topic = "/can/rx" if direction == "rx" else "/can/tx"
-        return self._put(topic, stamp, _CAN_FRAME, msg, seq)
+        return self._put(topic, stamp, None, msg, seq)  # no builder: the writer batches it
 
     def record_tick(self, body: dict | Callable[[], dict], stamp: float) -> bool:
         """``/runtime/tick``: ``body`` from :func:`agv_runtime.runtime.tick_record.encode`, or a
@@ -318,7 +317,7 @@ class McapRecorder:
 
     def _write(self, item: tuple) -> None:
         topic, stamp, builder, args = item
-        if builder is _CAN_FRAME:
+        if topic in _DIRECTION:  # a raw CAN frame, for its topic's batch
             self._add_can_frame(topic, stamp, *args)
             return
         t_ns = self._t_ns(stamp)
@@ -342,8 +341,6 @@ class McapRecorder:
                 _log.warning("MCAP: cannot encode a %s frame: %s", topic, exc)
             return
         batch = self._can_batch[topic]
-        if not batch:
-            self._can_batch_stamp[topic] = stamp
         batch.append(entry)
         if len(batch) >= CAN_BATCH_MAX_FRAMES:
             self._write_can_batch(topic)
@@ -356,7 +353,7 @@ class McapRecorder:
     def _write_can_batch(self, topic: str) -> None:
         frames = self._can_batch[topic]
         self._can_batch[topic] = []
-        t_ns = self._t_ns(self._can_batch_stamp[topic])
+        t_ns = self._t_ns(frames[0]["stamp"])
         try:
             data = msgs.encode(msgs.can_frames(_DIRECTION[topic], frames, t_ns))
         except Exception as exc:  # not expected (each frame is checked): the batch is lost, counted per frame
@@ -492,11 +489,6 @@ class McapRecorder:
 # Builders bound at enqueue time; each takes t_ns first (see McapRecorder._write).
 def _lidar(t_ns, raw, stamp, dialect, seq):
     return msgs.lidar_telegram(raw, stamp, t_ns, dialect, seq)
-
-
-def _CAN_FRAME(*_args):
-    """Marks a raw CAN frame in the queue: the writer adds it to its topic's batch (never called)."""
-    raise AssertionError("CAN frames are batched, not built one by one")
 
 
 def _tick(t_ns, body):
