@@ -27,6 +27,7 @@ from agv_runtime.config.sections.recorder import RecorderConfig
 from agv_runtime.config.sections.safety import SafetyConfig
 from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.control.fields import FieldSet
 from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
 from agv_runtime.recorder import messages as msgs
 from agv_runtime.recorder.writer import CAN_BATCH_MAX_FRAMES
@@ -108,9 +109,12 @@ def record_everything(rec: McapRecorder, t: float) -> None:
                        allowed=False)
     rec.record_wheel_feedback(Feedback(t, 1.0, 1.1, 10.0, 11.0, "operation_enabled", None))
     rec.record_diagnostics(Diag("tracking", 3, 1.2, np.array([0.1, np.inf])), t)
-    sup = SafetySupervisor(SafetyConfig())
-    decision = sup.step(SafetyInputs(t, None, 0.02, t, False, True, 0, 2.0))
+    fields = FieldSet(SafetyConfig().fields, 0.25, 0.5, 0.05)
+    sup = SafetySupervisor(SafetyConfig(), fields)
+    decision = sup.step(SafetyInputs(t, None, 0.02, t, False, True, 0, 2.0, points_xy=np.array([[0.3, 0.0]] * 3),
+                                     command=VelocityCommand(0.3, 0.0)))
     rec.record_health(decision, t, extra={"recorder": rec.status.as_dict(), "scan_age_ms": np.float64(4.0)})
+    rec.record_fields(fields.drawn(decision.fields), t)
     rec.log(msgs.LOG_WARNING, "a warning", t, name="test", file="x.py", line=7)
 
 
@@ -177,8 +181,23 @@ def test_file_holds_every_channel_with_valid_json(tmp_path: Path):
     diag = seen["/planner/diagnostics"][0]
     assert diag["status"] == "tracking" and diag["window"] == [0.1, None]
     health = seen["/health"][0]
-    assert health["state"] == "stopped" and health["reasons"] == ["no_scan"] and health["allowed"] is False
+    assert health["state"] == "stopped" and health["reasons"] == ["no_scan", "obstacle"] and health["allowed"] is False
     assert health["scan_age_ms"] == 4.0 and health["recorder"]["state"] == "recording"
+    # The fields' reading: three points 5 cm ahead of the disk violate the creep range's field.
+    f = health["fields"]
+    assert f["range_index"] == 0 and f["protective_points"] == 3 and f["protective_violated"] is True
+    assert f["cap_forward"] == 0.0 and f["cap_reverse"] is None  # inf -> null
+    assert f["warning_cap_forward"] == 0.1 and f["ttc"] == pytest.approx(0.3)  # 3 cm at the creep speed
+    scene = seen["/safety/fields"][0]
+    ents = {e["id"]: e for e in scene["entities"]}
+    assert set(ents) == {"protective_field", "warning_field", "rear_protective_field", "rear_warning_field"}
+    prot = ents["protective_field"]
+    assert prot["frame_id"] == "base_link" and prot["frame_locked"] is True
+    line = prot["lines"][0]
+    assert line["color"]["r"] == 1.0 and line["color"]["g"] < 0.2 and line["color"]["a"] == 1.0  # red, violated
+    assert max(p["x"] for p in line["points"]) == pytest.approx(0.25 + 0.02 + 0.07)
+    assert ents["warning_field"]["lines"][0]["color"]["g"] > 0.8  # yellow
+    assert min(p["x"] for p in ents["rear_protective_field"]["lines"][0]["points"]) == pytest.approx(-0.34)
     assert seen["/log"][0]["level"] == 3 and seen["/log"][0]["message"] == "a warning"
     assert seen["/cmd"][0]["planner_v"] == 0.4 and seen["/cmd"][0]["allowed"] is False
     # Log times are wall clock: wall offset + monotonic stamp.
@@ -275,7 +294,7 @@ def test_recover_a_complete_file_keeps_everything(tmp_path: Path):
     rec.close()
     out = tmp_path / "copy.mcap"
     report = recover(rec.files[0], out)
-    assert report.complete and report.messages == 15 and report.metadata == 1
+    assert report.complete and report.messages == 16 and report.metadata == 1  # one per record_everything call
     assert [m.data for _, _, m in read_all(out)[1]] == [m.data for _, _, m in read_all(rec.files[0])[1]]
 
 

@@ -120,6 +120,21 @@ def test_missing_can_frames_are_named_as_the_input_that_differed(tmp_path, capsy
     assert rc == 0 and s["match"] is True
 
 
+def test_replay_is_exact_while_the_safety_fields_limit_the_speed(tmp_path, capsys):
+    """The fields' laws (measured speed from the recorded odometry, warning caps) are part of
+    the tick: a run where they cut the planner's speed replays bit for bit."""
+    run = record_run(tmp_path, ticks=120, commands={0: (GoalRequest(6.5, 8.0, "zenoh"),)},
+                     boxes=(BoxObstacle((3.2, 8.0), (0.4, 0.4), 0.0),), overrides=["safety.fields.warning_time=2.0"])
+    capped = 0
+    with open(run.files[0], "rb") as f:
+        for _, _, m in make_reader(f).iter_messages(topics=["/runtime/tick"]):
+            out = json.loads(m.data)["output"]
+            capped += out["allowed"] and out["command"]["v"] < out["planner_command"]["v"]
+    assert capped >= 10  # the warning field held the robot below what the planner asked for
+    rc, s = replay_json(capsys, run.files[0])
+    assert rc == 0 and s["match"] is True and s["replayed"] == 120 and s["commands_differing"] == 0
+
+
 def test_rotated_run_replays_across_its_files(tmp_path, capsys):
     run = record_run(tmp_path, ticks=120, commands=GOAL, boxes=BOX, recorder_sets=["recorder.max_file_seconds=2.0"])
     assert len(run.files) >= 2

@@ -123,9 +123,11 @@ def test_zenoh_state_goal_and_refusal(tmp_path):
                 assert got, "a Zenoh subscriber sees state messages"
                 s = got[-1]
                 for k in ("robot_id", "stamp", "pose", "velocity", "mode", "health", "subgoal", "goal", "confidence",
-                          "planner_status", "loop"):
+                          "planner_status", "loop", "fields"):
                     assert k in s
                 assert s["robot_id"] == "t1" and "compute_ms" in s["loop"]
+                # The safety fields' reading (issue 12): standing still, the creep range.
+                assert s["fields"]["range_index"] == 0 and s["fields"]["protective_violated"] is False
                 await rig.until(lambda r: r.output.pose is not None)
                 client.put("agv/t1/cmd/goal", json.dumps({"x": 14.0, "y": 8.0}))
                 if accept:

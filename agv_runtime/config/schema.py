@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Optional, Sequence
 
-from agv_runtime.config.loader import load
+from agv_runtime.config.loader import ConfigError, load
 from agv_runtime.config.sections.can import CanConfig, DrivesConfig
 from agv_runtime.config.sections.control import ControlConfig
 from agv_runtime.config.sections.lidar import LidarConfig
@@ -37,6 +37,13 @@ class Config:
     sim: SimConfig = field(default_factory=SimConfig)
     # Folder of the loaded file, for resolving relative paths (not a YAML key).
     base_dir: Path = field(default=Path("."), metadata={"internal": True}, compare=False)
+
+    def validate(self) -> None:
+        """Rules across sections (each section checks its own keys)."""
+        fields = self.safety.fields
+        if fields.enabled and fields.speed_ranges[-1] < self.robot.v_max:
+            raise ConfigError("safety.fields.speed_ranges", f"the last range must reach robot.v_max "
+                              f"({self.robot.v_max:g} m/s), got {fields.speed_ranges[-1]:g}")
 
 
 def load_config(path: Optional[str | Path] = None, overrides: Sequence[str] = ()) -> Config:

@@ -102,3 +102,18 @@ class EncoderOdometry:
             counts_to_travel(cl, self.encoder_cpr, self.gear_ratio, self.wheel_radius, self.left_polarity),
             counts_to_travel(cr, self.encoder_cpr, self.gear_ratio, self.wheel_radius, self.right_polarity),
         )
+
+
+def odometry_velocity(previous: Optional[WheelOdometry], current: WheelOdometry, track_width: float,
+                      last: VelocityCommand = VelocityCommand(0.0, 0.0)) -> VelocityCommand:
+    """Body velocity (m/s, rad/s) between two consecutive cumulative wheel-travel samples:
+    ``v = (dL + dR) / 2 / dt``, ``omega = (dR - dL) / track_width / dt``. Zero without an
+    earlier sample; ``last`` when the stamps do not advance (no new information)."""
+    if previous is None:
+        return VelocityCommand(0.0, 0.0)
+    dt = current.stamp - previous.stamp
+    if not dt > 0.0:
+        return last
+    dl = current.left_m - previous.left_m
+    dr = current.right_m - previous.right_m
+    return VelocityCommand(0.5 * (dl + dr) / dt, (dr - dl) / (track_width * dt))

@@ -11,17 +11,26 @@ Rules (issue 6):
 * stale scan: no scan yet, or the newest is older than ``stale_scan_periods`` scan periods;
 * stale odometry: no wheel feedback yet, or older than ``odometry_timeout``;
 * a drive fault, a lost LiDAR link, ``overrun_streak_limit`` consecutive loop overruns;
-* an obstacle in the stop zone: a return the robot's disk (widened by ``lateral_margin``)
-  would touch within ``stop_distance`` of straight-ahead travel (see :func:`stop_zone_gap`),
-  released only beyond ``stop_distance + clear_hysteresis`` so a reading that flickers at the
-  limit does not make the robot jerk. This stop holds translation only: a round robot turning
-  in place sweeps no new floor, so the planner may still rotate away (``turn_when_blocked``),
-  which is what keeps a robot that faces a wall from being stuck there forever;
+* an obstacle: with ``safety.fields.enabled`` (the default), ``min_points`` obstacle points in
+  the active front protective field of :mod:`agv_runtime.control.fields` (sized for the speed
+  the robot has or is commanded), released only when the field lengthened by
+  ``clear_hysteresis`` is clear; without fields, the fixed stop zone: a return the robot's disk
+  (widened by ``lateral_margin``) would touch within ``stop_distance`` of straight-ahead travel
+  (see :func:`stop_zone_gap`), released beyond ``stop_distance + clear_hysteresis``. Either way
+  a reading that flickers at the limit does not make the robot jerk. This stop holds forward
+  translation only: a round robot turning in place sweeps no new floor, so the planner may still
+  rotate away (``turn_when_blocked``), which is what keeps a robot that faces a wall from being
+  stuck there forever; with fields it may also back off while the rear protective field is clear;
 * localization lost (the map-based localizer's confidence stayed low for its lost time);
 * an e-stop command: latched until an explicit release command, whatever else happens.
 
 A stop takes effect in the tick that sees the cause, so the wheels get zero within one period.
 Driving resumes only after every check has passed continuously for ``resume_delay``.
+
+The fields also limit speed without stopping (warning field, approach time to collision) and
+hold reverse motion alone while the rear protective field is violated (not a stop reason: the
+robot may drive forward); :attr:`SafetyDecision.fields` carries their reading and
+:meth:`SafetyDecision.limit` applies the caps.
 """
 
 from __future__ import annotations
@@ -34,6 +43,7 @@ from typing import Optional
 import numpy as np
 
 from agv_runtime.config.sections.safety import SafetyConfig
+from agv_runtime.control.fields import FieldSet, FieldState
 from agv_runtime.types import STOP, Scan, VelocityCommand
 
 
@@ -70,6 +80,9 @@ class SafetyInputs:
     ``nearest_obstacle`` is the free travel (m) straight ahead before the robot's widened disk
     touches a valid return (``math.inf`` when none); compute it with :func:`stop_zone_gap`.
     ``estop`` / ``release`` are True in the tick where such a command arrived.
+    For the fields (ignored without them): ``points_xy`` (N, 2) obstacle points in the robot
+    frame (m; the scan's returns now), ``measured`` the body velocity from wheel odometry and
+    ``command`` the planner's command this tick (m/s, rad/s).
     """
 
     now: float
@@ -83,6 +96,9 @@ class SafetyInputs:
     estop: bool = False
     release: bool = False
     localization_lost: bool = False
+    points_xy: Optional[np.ndarray] = field(default=None, compare=False)
+    measured: VelocityCommand = STOP
+    command: VelocityCommand = STOP
 
 
 @dataclass(frozen=True)
@@ -95,6 +111,8 @@ class SafetyState:
     healthy_since: Optional[float] = None
     # Whether the previous decision allowed driving: once allowed, a tick needs no new wait.
     driving: bool = False
+    # The rear protective field was violated in the previous tick (its release hysteresis).
+    rear_latched: bool = False
 
 
 @dataclass(frozen=True)
@@ -109,14 +127,28 @@ class SafetyDecision:
     resume_in: float = 0.0
     # True when the only cause is an obstacle ahead: turning in place is still safe.
     turn_allowed: bool = False
+    # Fields only: when the only cause is an obstacle ahead and the rear field is clear.
+    reverse_allowed: bool = False
+    # |v| limits per direction (m/s; inf = none) from the fields' warning and approach laws, 0
+    # in a direction whose protective field is violated.
+    cap_forward: float = math.inf
+    cap_reverse: float = math.inf
+    fields: Optional[FieldState] = None
 
     def limit(self, command: VelocityCommand) -> VelocityCommand:
-        """The command to send to the wheels: ``command`` if allowed; when only an obstacle
-        ahead holds the robot, the turn-in-place part of it; else zero velocity."""
+        """The command to send to the wheels: ``command`` (v clamped to the caps) if allowed;
+        when only an obstacle ahead holds the robot, the turn-in-place part of it, plus backing
+        off (capped) if the rear is clear; else zero velocity."""
+        v = command.v
         if self.allowed:
+            if v > self.cap_forward:
+                return VelocityCommand(self.cap_forward, command.omega)
+            if v < -self.cap_reverse:
+                return VelocityCommand(-self.cap_reverse, command.omega)
             return command
-        if self.turn_allowed:
-            return VelocityCommand(0.0, command.omega)
+        if self.turn_allowed or self.reverse_allowed:
+            back = max(v, -self.cap_reverse) if (v < 0.0 and self.reverse_allowed) else 0.0
+            return VelocityCommand(back, command.omega if self.turn_allowed else 0.0)
         return STOP
 
     def reason_names(self) -> list[str]:
@@ -124,8 +156,10 @@ class SafetyDecision:
         return sorted(r.value for r in self.reasons)
 
 
-def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: bool) -> set[StopReason]:
-    """Every failing check except the e-stop latch (which is state, not a measurement)."""
+def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: bool,
+                  fields: Optional[FieldState] = None) -> set[StopReason]:
+    """Every failing check except the e-stop latch (which is state, not a measurement). With a
+    field reading, OBSTACLE is its front protective violation; without, the stop zone gap."""
     reasons: set[StopReason] = set()
     now = inputs.now
     if inputs.scan_stamp is None:
@@ -145,6 +179,10 @@ def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: boo
         reasons.add(StopReason.OVERRUN_STREAK)
     if inputs.localization_lost:
         reasons.add(StopReason.LOCALIZATION_LOST)
+    if fields is not None:
+        if fields.protective_violated:
+            reasons.add(StopReason.OBSTACLE)
+        return reasons
     gap = inputs.nearest_obstacle
     limit = cfg.stop_distance + (cfg.clear_hysteresis if obstacle_latched else 0.0)
     if not (gap >= limit):  # NaN gap: unknown clearance, so stop
@@ -152,53 +190,66 @@ def active_faults(inputs: SafetyInputs, cfg: SafetyConfig, obstacle_latched: boo
     return reasons
 
 
-def evaluate(state: SafetyState, inputs: SafetyInputs, cfg: SafetyConfig) -> tuple[SafetyDecision, SafetyState]:
+def evaluate(state: SafetyState, inputs: SafetyInputs, cfg: SafetyConfig,
+             fields: Optional[FieldSet] = None) -> tuple[SafetyDecision, SafetyState]:
     """One supervisor step: ``(decision, next_state)``; pure and deterministic.
 
-    A release in the same tick as an e-stop does not clear it (the stop wins). A release
-    clears only the e-stop latch; other causes still hold the robot until they clear and the
-    resume delay has passed.
+    ``fields``: the robot's :class:`~agv_runtime.control.fields.FieldSet` (None: the fixed stop
+    zone of ``inputs.nearest_obstacle``). A release in the same tick as an e-stop does not
+    clear it (the stop wins). A release clears only the e-stop latch; other causes still hold
+    the robot until they clear and the resume delay has passed.
     """
     estop = state.estop_latched
     if inputs.estop:
         estop = True
     elif inputs.release:
         estop = False
-    faults = active_faults(inputs, cfg, state.obstacle_latched)
+    reading = None
+    if fields is not None:
+        reading = fields.evaluate(inputs.points_xy, inputs.measured, inputs.command,
+                                  state.obstacle_latched, state.rear_latched)
+    faults = active_faults(inputs, cfg, state.obstacle_latched, reading)
     obstacle_latched = StopReason.OBSTACLE in faults
+    rear_latched = reading is not None and reading.rear_violated
+    caps = (math.inf, math.inf) if reading is None else (reading.cap_forward, reading.cap_reverse)
     reasons = set(faults)
     if estop:
         reasons.add(StopReason.ESTOP)
 
     if reasons:
         health = Health.ESTOP if estop else Health.STOPPED
-        turn = cfg.turn_when_blocked and reasons == {StopReason.OBSTACLE}
-        decision = SafetyDecision(False, health, frozenset(reasons), estop, 0.0, turn)
-        return decision, SafetyState(estop, obstacle_latched, None, False)
+        only_obstacle = reasons == {StopReason.OBSTACLE}
+        turn = cfg.turn_when_blocked and only_obstacle
+        back = only_obstacle and reading is not None and not reading.rear_violated
+        decision = SafetyDecision(False, health, frozenset(reasons), estop, 0.0, turn, back, *caps, reading)
+        return decision, SafetyState(estop, obstacle_latched, None, False, rear_latched)
 
     if state.driving:
-        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0)
-        return decision, SafetyState(False, False, state.healthy_since, True)
+        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0, False, False, *caps, reading)
+        return decision, SafetyState(False, False, state.healthy_since, True, rear_latched)
 
     since = state.healthy_since if state.healthy_since is not None else inputs.now
     waited = inputs.now - since
     if waited >= cfg.resume_delay:
-        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0)
-        return decision, SafetyState(False, False, since, True)
-    decision = SafetyDecision(False, Health.RECOVERING, frozenset(), False, cfg.resume_delay - waited)
-    return decision, SafetyState(False, False, since, False)
+        decision = SafetyDecision(True, Health.OK, frozenset(), False, 0.0, False, False, *caps, reading)
+        return decision, SafetyState(False, False, since, True, rear_latched)
+    decision = SafetyDecision(False, Health.RECOVERING, frozenset(), False, cfg.resume_delay - waited,
+                              False, False, *caps, reading)
+    return decision, SafetyState(False, False, since, False, rear_latched)
 
 
 class SafetySupervisor:
-    """Holds :class:`SafetyState` between ticks around the pure :func:`evaluate`."""
+    """Holds :class:`SafetyState` between ticks around the pure :func:`evaluate`; ``fields``
+    (a :class:`~agv_runtime.control.fields.FieldSet`) replaces the fixed stop zone."""
 
-    def __init__(self, cfg: SafetyConfig):
+    def __init__(self, cfg: SafetyConfig, fields: Optional[FieldSet] = None):
         self.cfg = cfg
+        self.fields = fields
         self.state = SafetyState()
         self.last: Optional[SafetyDecision] = None
 
     def step(self, inputs: SafetyInputs) -> SafetyDecision:
-        decision, self.state = evaluate(self.state, inputs, self.cfg)
+        decision, self.state = evaluate(self.state, inputs, self.cfg, self.fields)
         self.last = decision
         return decision
 

@@ -30,6 +30,8 @@ CHANNELS: tuple[ChannelSpec, ...] = (
     ChannelSpec("/wheels", "agv.WheelFeedback", "wheel drive feedback"),
     ChannelSpec("/planner/diagnostics", "agv.PlannerDiagnostics", "hybrid planner diagnostics per tick"),
     ChannelSpec("/health", "agv.Health", "safety verdict and runtime health per tick"),
+    ChannelSpec("/safety/fields", "foxglove.SceneUpdate",
+                "the active protective (red) and warning (yellow) fields in base_link, on change and every second"),
     ChannelSpec("/log", "foxglove.Log", "log lines"),
     ChannelSpec("/runtime/tick", "agv.RuntimeTick", "everything each tick used and produced (replay input; never dropped)"),
 )

@@ -163,6 +163,22 @@ def window_scene(center_xy: Sequence[float], radius: float, t_ns: int, subgoal_x
     return {"deletions": [], "entities": [entity]}
 
 
+def fields_scene(fields: Sequence[tuple[str, Any, bool]], t_ns: int, frame_id: str = ROBOT_FRAME) -> dict:
+    """foxglove.SceneUpdate with one closed line per safety field, in the robot frame and locked
+    to it (it moves with the robot): ``fields`` = (entity id, vertices (M, 2) m, violated). Ids
+    containing ``protective`` are red, the others (warning) yellow; a violated field is drawn
+    opaque and thicker."""
+    entities = []
+    for eid, vertices, violated in fields:
+        rgb = (1.0, 0.1, 0.1) if "protective" in eid else (1.0, 0.85, 0.0)
+        color = _color(*rgb, 1.0 if violated else 0.45)
+        entity = _entity(eid, t_ns, frame_id,
+                         lines=[_line(_LINE_LOOP, _points(vertices), 0.03 if violated else 0.015, color)])
+        entity["frame_locked"] = True
+        entities.append(entity)
+    return {"deletions": [], "entities": entities}
+
+
 def log_line(level: int, message: str, t_ns: int, name: str = "agv", file: str = "", line: int = 0) -> dict:
     """foxglove.Log (level 1 DEBUG .. 5 FATAL)."""
     return {"timestamp": time_of(t_ns), "level": int(level), "message": str(message), "name": str(name),
@@ -260,6 +276,9 @@ def health(decision: Any, stamp: float, t_ns: int, extra: Optional[Mapping[str, 
         "reasons": decision.reason_names(),
         "estop_latched": bool(decision.estop_latched),
     })
+    fields = getattr(decision, "fields", None)
+    if fields is not None:  # the safety fields' reading (FieldState; inf -> null)
+        body["fields"] = to_jsonable(fields)
     return body
 
 

@@ -277,6 +277,11 @@ class McapRecorder:
     def record_health(self, decision: Any, stamp: float, extra: Optional[dict] = None) -> bool:
         return self._put("/health", stamp, _health, decision, stamp, extra)
 
+    def record_fields(self, fields: Any, stamp: float) -> bool:
+        """``/safety/fields``: (entity id, vertices (M, 2) in base_link, violated) per field
+        (see :meth:`agv_runtime.control.fields.FieldSet.drawn`)."""
+        return self._put("/safety/fields", stamp, _fields, tuple(fields))
+
     def log(self, level: int, message: str, stamp: float, name: str = "agv", file: str = "", line: int = 0) -> bool:
         """A foxglove.Log line (level: messages.LOG_DEBUG .. LOG_FATAL)."""
         return self._put("/log", stamp, _logline, level, message, name, file, line)
@@ -533,6 +538,10 @@ def _diag(t_ns, diag, stamp):
 
 def _health(t_ns, decision, stamp, extra):
     return msgs.health(decision, stamp, t_ns, extra)
+
+
+def _fields(t_ns, fields):
+    return msgs.fields_scene(fields, t_ns)
 
 
 def _logline(t_ns, level, message, name, file, line):

@@ -184,6 +184,8 @@ class RuntimeApp:
         self._last_diag_at = -math.inf
         self._last_path_job: Optional[int] = None
         self._plan_path: Any = None
+        self._fields_drawn: Any = None  # what /safety/fields last showed, and when
+        self._fields_drawn_at = -math.inf
         self._was_allowed = False  # a stop event is a stop of a robot that was allowed to drive
         self._log_handler: Optional[RecorderLogHandler] = None
         self._run_metadata = dict(run_metadata or {})
@@ -577,11 +579,24 @@ class RuntimeApp:
                                                 "drives": None if self.drives is None else self.drives.state,
                                                 "lidar_connected": inp.lidar_connected,
                                                 "recorder_dropped": rec.dropped})
+        self._record_fields(out, now)
         tel = self.telemetry
         if tel is not None:
             self._publish(tel, inp, out, loop_fig, new_scan, now)
         self._notify(out, overrun_streak, now)
         self.last_output = out
+
+    def _record_fields(self, out: TickOutput, now: float) -> None:
+        """``/safety/fields`` when the active ranges or violations change, and every second (so
+        each file and a viewer that joins late has them); the scene is built on the writer thread."""
+        fs = out.safety.fields
+        if fs is None or self.core.fields is None:
+            return
+        key = (fs.range_index, fs.rear_range_index, fs.protective_violated, fs.warning_violated,
+               fs.rear_violated, fs.rear_warning_violated)
+        if key != self._fields_drawn or now - self._fields_drawn_at >= 1.0:
+            self._fields_drawn, self._fields_drawn_at = key, now
+            self.recorder.record_fields(self.core.fields.drawn(fs), out.now)
 
     def _report(self, inp: TickInputs, out: TickOutput, timing: TickTiming, scan_age: Optional[float]) -> None:
         index = self.tick_index
@@ -629,11 +644,14 @@ class RuntimeApp:
         stats = self.stats.snapshot()
         recorder = None if self.recorder is None else self.recorder.status
         mode = None if self.last_output is None else self.last_output.mode
+        fields = None if self.last_output is None else self.last_output.safety.fields
 
         def build() -> dict:
+            from agv_runtime.telemetry.payloads import fields_fields
+
             return {"loop": stats.summary(), "lidar": lidar_stats, "drives": drives,
                     "recorder": None if recorder is None else recorder.as_dict(),
-                    "counters": counters, "mode": mode}
+                    "counters": counters, "mode": mode, "fields": fields_fields(fields)}
 
         return build
 
@@ -678,14 +696,15 @@ def _tick_body(index: int, inp: TickInputs, out: TickOutput, scan_ref, can_rx_se
 
 def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict) -> dict:
     """The ``agv/<id>/state`` payload of one tick (run on the telemetry publisher thread)."""
-    from agv_runtime.telemetry.payloads import health_fields, state_payload
+    from agv_runtime.telemetry.payloads import fields_fields, health_fields, state_payload
 
     d = out.diagnostics
     goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
     extra = {"planner_status": None if d is None else d.status,
              "measured": None if out.pose is None else {"v": out.pose.v, "omega": out.pose.omega},
              "loop": loop_fig,
-             "localization": out.localization or None}
+             "localization": out.localization or None,
+             "fields": fields_fields(out.safety.fields)}
     if out.pose is None:
         state = state_payload(robot_id, out.now, wall_time, Pose2D(0.0, 0.0, 0.0), out.command, out.mode,
                               health_fields(out.safety), None, goal, None, extra)

@@ -22,7 +22,8 @@ from typing import Optional, Union
 import numpy as np
 
 from agv_runtime.config import Config
-from agv_runtime.control.kinematics import wheel_speeds
+from agv_runtime.control.fields import FieldSet
+from agv_runtime.control.kinematics import odometry_velocity, wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
 from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
 from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
@@ -152,7 +153,12 @@ class RuntimeCore:
         self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_)
         self.planner = HybridPlanner(grid, cfg, self.global_planner)
         self.estimator = make_pose_estimator(cfg, grid)
-        self.safety = SafetySupervisor(cfg.safety)
+        # Safety fields (issue 12): the FieldSet replaces the fixed stop zone when enabled; the
+        # measured body speed from consecutive wheel odometry picks the field range.
+        self.fields: Optional[FieldSet] = FieldSet.from_config(cfg) if cfg.safety.fields.enabled else None
+        self.safety = SafetySupervisor(cfg.safety, self.fields)
+        self._odom_prev: Optional[WheelOdometry] = None
+        self.measured = STOP
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
         self._last_scan_seq = -1
@@ -237,6 +243,9 @@ class RuntimeCore:
             if inp.odometry_seq != self._last_odom_seq:
                 self.estimator.update_odometry(inp.odometry)
                 self._last_odom_seq = inp.odometry_seq
+                self.measured = odometry_velocity(self._odom_prev, inp.odometry, self.cfg.drives.track_width,
+                                                  self.measured)
+                self._odom_prev = inp.odometry
         new_scan = inp.scan is not None and inp.scan_seq != self._last_scan_seq
         if new_scan and self._reset_pending is None:
             self.estimator.update_scan(inp.scan)
@@ -281,6 +290,11 @@ class RuntimeCore:
                 estop=estop,
                 release=release,
                 localization_lost=loc_lost,
+                # Fields: obstacle points in the robot frame (the scan's returns; the obstacle
+                # memory's points join here), measured speed, the planner's command.
+                points_xy=None if (inp.scan is None or self.fields is None) else inp.scan.points(),
+                measured=self.measured,
+                command=planner_cmd,
             )
         )
         command = decision.limit(planner_cmd)

@@ -28,6 +28,12 @@ def health_fields(decision: Any) -> dict:
             "estop_latched": bool(decision.estop_latched)}
 
 
+def fields_fields(state: Any) -> Optional[dict]:
+    """The safety fields' reading (a FieldState) as JSON (``inf`` caps and ttc -> null), or
+    None when the fields are off."""
+    return None if state is None else to_jsonable(state)
+
+
 def state_payload(robot_id: str, stamp: float, time_s: float, pose: Pose2D, velocity: VelocityCommand, mode: str,
                   health: Mapping[str, Any], subgoal: Optional[int] = None,
                   goal: Optional[tuple[float, float, Optional[float]]] = None,
@@ -109,4 +115,5 @@ def config_summary(cfg: Any) -> dict:
         "accept_commands": cfg.telemetry.accept_commands,
         "recorder_enabled": cfg.recorder.enabled,
         "stop_distance": cfg.safety.stop_distance,
+        "fields": {"enabled": cfg.safety.fields.enabled, "speed_ranges": list(cfg.safety.fields.speed_ranges)},
     }

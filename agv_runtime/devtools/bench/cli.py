@@ -17,6 +17,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "lidar": ("agv_runtime.devtools.bench.lidar", "LMS111 LMDscandata decode time per telegram (CoLa A and B, 1081 points)"),
     "recorder": ("agv_runtime.devtools.bench.recorder", "per-tick cost of MCAP recording and Zenoh publishing to the loop"),
     "local": ("agv_runtime.devtools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
+    "fields": ("agv_runtime.devtools.bench.fields", "safety fields per 541-beam scan: point-in-polygon, evaluate, max_field_speed"),
     "drives": ("agv_runtime.devtools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
     "loop": ("agv_runtime.devtools.bench.loop", "live runtime tick compute/jitter/CPU with recorder and telemetry on (mock LMS111 + drive)"),
 }

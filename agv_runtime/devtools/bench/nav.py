@@ -63,6 +63,7 @@ def bench(scenarios, planners, config=None, overrides=(), progress=None) -> dict
                    "clear_m": round(s.min_clearance_m, 3), "pose_rms_m": round(ex["pose_rms_m"], 3),
                    "pose_max_m": round(ex["pose_max_m"], 3), "replans": s.replans, "stops": s.stop_events,
                    "end": ex["end"], "collision": s.collision, "localization": ex["localization"],
+                   "slowed_ticks": ex["field_slowdown_ticks"],
                    "static": not scn.dynamic,
                    "wall_s": round(time.perf_counter() - w, 2)}
             rows.append(row)

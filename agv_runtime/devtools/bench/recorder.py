@@ -2,7 +2,9 @@
 
 Per tick (like the loop): --can-frames raw CAN frames (default 18: two CiA 402 drives' TPDOs at
 20 ms, ~230 frames/s at T = 80 ms, alternately rx and tx 9:1 as on the bus) + scan (541 beams) +
-pose/tf + command + health + diagnostics into the MCAP recorder, one writer kick per tick as the
+pose/tf + command + health (with the safety fields' reading) + diagnostics, and a /safety/fields
+scene every --fields-every ticks (the runtime: on change and once a second), into the MCAP
+recorder, one writer kick per tick as the
 runtime does (``wake_per_message=False``), and one state put on Zenoh (loopback, free port, no
 subscriber). Figures are the caller-side time per tick (what the loop pays; the writer thread's
 JSON and compression run beside it), the writer thread's CPU per tick (from /proc) and its
@@ -25,6 +27,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--ticks", type=int, default=1000)
     parser.add_argument("--period", type=float, default=0.01, help="pacing between ticks (s)")
     parser.add_argument("--can-frames", type=int, default=18, help="raw CAN frames recorded per tick")
+    parser.add_argument("--fields-every", type=int, default=12,
+                        help="a /safety/fields scene every N ticks (default 12: once a second at 80 ms; 0 = none)")
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -33,13 +37,15 @@ def run(args: argparse.Namespace) -> dict:
     from agv_runtime.config.sections.recorder import RecorderConfig
     from agv_runtime.config.sections.safety import SafetyConfig
     from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
+    from agv_runtime.control.fields import FieldSet
     from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
     from agv_runtime.recorder import McapRecorder
     from agv_runtime.telemetry import Telemetry, payloads
     from agv_runtime.types import Pose2D, Scan, VelocityCommand
 
     ranges = np.linspace(0.5, 15.0, 541)
-    sup = SafetySupervisor(SafetyConfig())
+    fields = FieldSet(SafetyConfig().fields, 0.25, 0.5, 0.05)
+    sup = SafetySupervisor(SafetyConfig(), fields)
 
     async def main() -> dict:
         with tempfile.TemporaryDirectory() as d:
@@ -60,7 +66,8 @@ def run(args: argparse.Namespace) -> dict:
                     scan = Scan.from_ranges(now, -2.356194490192345, np.deg2rad(0.5), ranges)
                     pose = Pose2D(0.01 * k, 0.0, 0.0)
                     cmd = VelocityCommand(0.3, 0.0)
-                    dec = sup.step(SafetyInputs(now, now, 0.02, now, False, True, 0, 2.0))
+                    dec = sup.step(SafetyInputs(now, now, 0.02, now, False, True, 0, 2.0, points_xy=scan.points(),
+                                                command=cmd, measured=cmd))
                     a = time.perf_counter()
                     for i, msg in enumerate(frames):
                         if i % 10 == 9:
@@ -74,6 +81,8 @@ def run(args: argparse.Namespace) -> dict:
                     rec.record_command(cmd, now, planner_cmd=cmd, wheels=(3.5, 3.5), allowed=dec.allowed)
                     rec.record_health(dec, now)
                     rec.record_diagnostics({"status": "tracking", "subgoal_index": 2, "r_win": 1.2}, now)
+                    if args.fields_every > 0 and k % args.fields_every == 0:
+                        rec.record_fields(fields.drawn(dec.fields), now)
                     b = time.perf_counter()
                     rec.kick()
                     tel.publish_state(payloads.state_payload("bench", now, time.time(), pose, cmd, "tracking",

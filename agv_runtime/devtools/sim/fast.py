@@ -329,7 +329,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     times, poses, ests, cmds, wheels, tick_ms, health, status = [], [], [], [], [], [], [], []
     stamps = []
     plans, events, goal_times = [], [], []
-    replans = stop_events = 0
+    replans = stop_events = slowed = 0
     had_reason = False
     reason_ticks: dict[str, int] = {}
     plan_ms: list[float] = []
@@ -369,6 +369,8 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
             if job.reason != "goal":
                 replans += 1
         reasons = out.safety.reasons
+        # Ticks the safety fields' warning or approach law drove slower than the planner asked.
+        slowed += bool(out.safety.allowed and abs(out.command.v) < abs(out.planner_command.v))
         if reasons and not had_reason:
             stop_events += 1
         had_reason = bool(reasons)
@@ -429,7 +431,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     E = np.asarray(ests, dtype=np.float64).reshape(-1, 3)
     extra = {"planner": settings.planner, "end": end, "goals_reached": len(goal_times),
              "localization": cfg.localization.method, **pose_error_stats(P, E),
-             "stop_reason_ticks": dict(sorted(reason_ticks.items())),
+             "stop_reason_ticks": dict(sorted(reason_ticks.items())), "field_slowdown_ticks": slowed,
              "plan_ms_max": max(plan_ms, default=0.0), "slip_events": corrupt.slip_events}
     summary = SimSummary(
         reached=reached and contact is None,
