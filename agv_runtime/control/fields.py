@@ -271,12 +271,9 @@ class FieldSet:
             return math.inf, math.inf
         pts = as_points(points_xy)
         r2 = self.footprint_radius ** 2
-        reach = self.footprint_radius + abs(v) * horizon
-        d2 = pts[:, 0] ** 2 + pts[:, 1] ** 2
-        cand = pts[(d2 <= reach * reach) & (d2 > r2)]
-        if cand.shape[0] < self.min_points:
+        if pts.shape[0] < self.min_points:
             return math.inf, math.inf
-        k = self._first_hit(cand, v, omega, r2)
+        k = self._first_hit(pts, v, omega, r2)
         if k == 0:
             return math.inf, math.inf
         ttc = k * self.time_step
@@ -287,20 +284,22 @@ class FieldSet:
             speed = free / horizon
             if speed <= 1e-6:
                 return ttc, 0.0
-            k = self._first_hit(cand, sign * speed, omega, r2)
+            k = self._first_hit(pts, sign * speed, omega, r2)
             if k == 0:
                 return ttc, speed
         return ttc, 0.0
 
     def _first_hit(self, pts: np.ndarray, v: float, omega: float, r2: float) -> int:
-        """1-based step of the first pose on the arc whose footprint holds min_points of ``pts``; 0: none."""
+        """1-based step of the first pose on the arc whose footprint holds min_points of those
+        ``pts`` that are outside it at the start and within reach of the arc; 0: none."""
         t = self._times
         if abs(omega) < 1e-9:
             x, y = v * t, np.zeros_like(t)
         else:
             rho = v / omega
             x, y = rho * np.sin(omega * t), rho * (1.0 - np.cos(omega * t))
-        return int(_first_hit(pts, x, y, r2, self.min_points))
+        reach = self.footprint_radius + abs(v) * float(t[-1])
+        return int(_first_hit(pts, x, y, r2, reach * reach, self.min_points))
 
 
 def _polygon(vertices: Any, key: str) -> ConvexPolygon:
@@ -310,15 +309,22 @@ def _polygon(vertices: Any, key: str) -> ConvexPolygon:
         raise ConfigError(key, f"polygon {exc}") from None
 
 
-@njit("int64(float64[:, ::1], float64[::1], float64[::1], float64, int64)", nogil=True, cache=True)
-def _first_hit(pts, xs, ys, r2, min_points):  # pragma: no cover - compiled
-    for k in range(xs.shape[0]):
-        n = 0
-        for i in range(pts.shape[0]):
-            dx = pts[i, 0] - xs[k]
-            dy = pts[i, 1] - ys[k]
+@njit("int64(float64[:, ::1], float64[::1], float64[::1], float64, float64, int64)", nogil=True, cache=True)
+def _first_hit(pts, xs, ys, r2, reach2, min_points):  # pragma: no cover - compiled
+    steps = xs.shape[0]
+    hits = np.zeros(steps, dtype=np.int64)
+    for i in range(pts.shape[0]):
+        px = pts[i, 0]
+        py = pts[i, 1]
+        d0 = px * px + py * py
+        if d0 <= r2 or d0 > reach2:  # touching already (the protective field's case) or out of reach
+            continue
+        for k in range(steps):
+            dx = px - xs[k]
+            dy = py - ys[k]
             if dx * dx + dy * dy <= r2:
-                n += 1
-                if n >= min_points:
-                    return k + 1
+                hits[k] += 1
+    for k in range(steps):
+        if hits[k] >= min_points:
+            return k + 1
     return 0

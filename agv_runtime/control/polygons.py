@@ -123,8 +123,17 @@ class ConvexPolygon:
         p = as_points(points_xy)
         if p.shape[0] == 0:
             return 0
-        return int(_count_inside(p, self.normals, self.offsets, 1, self.normals.shape[0],
-                                 -math.inf, math.inf, -math.inf, math.inf)[0])
+        xmin, xmax, ymin, ymax = self.box
+        return int(_count_inside(p, self.normals, self.offsets, 1, self.normals.shape[0], xmin, xmax, ymin, ymax)[0])
+
+    @property
+    def box(self) -> tuple[float, float, float, float]:
+        """Bounding box of the half-plane polygon (m), for a cheap first cut."""
+        b = self.__dict__.get("_box")
+        if b is None:
+            b = _halfplane_box(self)
+            object.__setattr__(self, "_box", b)
+        return b
 
 
 @dataclass(frozen=True, eq=False)

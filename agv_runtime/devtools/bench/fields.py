@@ -5,12 +5,17 @@ from poses along the aisles of `agv bench local` (so shelves, ends and posts are
 robot, as in driving). Timed, each with perf_counter around the one call:
 
 * ``point_in_polygon``: one protective field (the 0.5 m/s one, 19 edges) against all valid points
-  of the scan: the numpy half-plane test (``ConvexPolygon.contains``) and the compiled count;
-  target p99 <= 50 us for 541 points;
+  of the scan: the numpy half-plane test (``ConvexPolygon.contains``, for reference) and the
+  compiled count the supervisor uses; target p99 <= 50 us for 541 points (the compiled one);
 * ``evaluate``: ``FieldSet.evaluate`` (both directions' warning cascades, approach arc,
   protective fields) with the command v_max and a turn;
 * ``max_field_speed``: the planner API, forward;
 * ``supervisor``: ``SafetySupervisor.step`` with the fields and with the old stop zone.
+
+Each case reports wall time (perf_counter) and the calling thread's CPU time
+(``time.thread_time_ns``, ``*_cpu``): on a shared, loaded machine the wall p99 is the scheduler's
+preemption, the CPU time is the call's own cost. The target is checked on both; ``meets_target``
+is the compiled count's wall p99, ``meets_target_cpu`` its CPU p99.
 """
 
 from __future__ import annotations
@@ -30,10 +35,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0)
 
 
-def _stats(us: list[float]) -> dict:
-    a = np.asarray(us)
+def _stats(us: list[float], cpu_us: list[float]) -> dict:
+    a, c = np.asarray(us), np.asarray(cpu_us)
     return {"p50_us": round(float(np.percentile(a, 50)), 2), "p99_us": round(float(np.percentile(a, 99)), 2),
-            "max_us": round(float(a.max()), 2)}
+            "max_us": round(float(a.max()), 2), "p50_us_cpu": round(float(np.percentile(c, 50)), 2),
+            "p99_us_cpu": round(float(np.percentile(c, 99)), 2)}
+
+
+def _timed(f, *args) -> tuple[float, float]:
+    """(wall us, thread CPU us) of one call."""
+    c0 = time.thread_time_ns()
+    t0 = time.perf_counter()
+    f(*args)
+    t1 = time.perf_counter()
+    c1 = time.thread_time_ns()
+    return (t1 - t0) * 1e6, (c1 - c0) * 1e-3
 
 
 def run(args: argparse.Namespace) -> dict:
@@ -78,13 +94,13 @@ def run(args: argparse.Namespace) -> dict:
                  "field_edges": int(poly.normals.shape[0])}
     hits = {"protective_violated": 0, "warning_capped": 0, "approach_capped": 0}
     for name, f in cases.items():
-        us = []
+        us, cpu = [], []
         for p in points:
             for _ in range(args.repeat):
-                t0 = time.perf_counter()
-                f(p)
-                us.append((time.perf_counter() - t0) * 1e6)
-        out[name] = _stats(us)
+                w, c = _timed(f, p)
+                us.append(w)
+                cpu.append(c)
+        out[name] = _stats(us, cpu)
     for p in points:
         s = fs.evaluate(p, measured, cmd)
         hits["protective_violated"] += s.protective_violated
@@ -94,16 +110,21 @@ def run(args: argparse.Namespace) -> dict:
     with_fields = SafetySupervisor(cfg.safety, fs)
     zone = SafetySupervisor(cfg.safety)
     for name, sup in (("supervisor_fields", with_fields), ("supervisor_stop_zone", zone)):
-        us = []
-        for k, (s, p) in enumerate(zip(scans, points)):
+        us, cpu = [], []
+
+        def step(k, s, p, sup=sup):
             now = 0.05 * k
-            t0 = time.perf_counter()
             gap = stop_zone_gap(s, cfg.robot.radius, cfg.safety.lateral_margin)
             sup.step(SafetyInputs(now, now - 0.005, 0.02, now - 0.01, False, True, 0, gap,
                                   points_xy=p if sup.fields is not None else None, measured=measured, command=cmd))
-            us.append((time.perf_counter() - t0) * 1e6)
-        out[name] = _stats(us)
-    worst = max(out["point_in_polygon_numpy"]["p99_us"], out["point_in_polygon_compiled"]["p99_us"])
+
+        for k, (s, p) in enumerate(zip(scans, points)):
+            w, c = _timed(step, k, s, p)
+            us.append(w)
+            cpu.append(c)
+        out[name] = _stats(us, cpu)
+    pip = out["point_in_polygon_compiled"]
     out["target_pip_p99_us"] = TARGET_PIP_P99_US
-    out["meets_target"] = worst <= TARGET_PIP_P99_US
+    out["meets_target"] = pip["p99_us"] <= TARGET_PIP_P99_US
+    out["meets_target_cpu"] = pip["p99_us_cpu"] <= TARGET_PIP_P99_US
     return out
