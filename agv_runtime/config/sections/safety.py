@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 from agv_runtime.config.loader import ConfigError, spec
-from agv_runtime.control.polygons import polygon_problem
+from agv_runtime.control.polygon_check import polygon_problem
 
 # One field polygon: [x, y] vertices in the robot frame (m), a closed ring (last != first).
 Polygon = tuple[tuple[float, float], ...]
