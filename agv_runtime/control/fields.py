@@ -217,7 +217,7 @@ class FieldSet:
     def evaluate(self, points_xy: Optional[np.ndarray], measured: VelocityCommand, command: VelocityCommand,
                  front_latched: bool = False, rear_latched: bool = False) -> FieldState:
         """The fields' reading for obstacle points ``points_xy`` (N, 2; robot frame, m; None or
-        empty: none), the measured body velocity and the planner's command (see the module
+        empty: none), the measured body velocity and the command to be limited (see the module
         docstring for the order of the three laws)."""
         pts = as_points(points_xy)
         fwd, rev = Direction.FORWARD, Direction.REVERSE

@@ -82,7 +82,7 @@ class SafetyInputs:
     ``estop`` / ``release`` are True in the tick where such a command arrived.
     For the fields (ignored without them): ``points_xy`` (N, 2) obstacle points in the robot
     frame (m; the scan's returns now), ``measured`` the body velocity from wheel odometry and
-    ``command`` the planner's command this tick (m/s, rad/s).
+    ``command`` the command this tick's decision will limit (m/s, rad/s).
     """
 
     now: float
