@@ -387,9 +387,10 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
                 replans += 1
         reasons = out.safety.reasons
         # Ticks the safety fields' warning or approach law drove slower than the planner asked.
-        f = out.safety.fields
-        if f is not None and out.safety.allowed and abs(out.command.v) < abs(out.planner_command.v):
-            slowed += (f.cap_forward if out.planner_command.v > 0.0 else f.cap_reverse) < abs(out.planner_command.v)
+        reading = out.safety.fields
+        if reading is not None and out.safety.allowed and abs(out.command.v) < abs(out.planner_command.v):
+            cap = reading.cap_forward if out.planner_command.v > 0.0 else reading.cap_reverse
+            slowed += cap < abs(out.planner_command.v)
         if reasons and not had_reason:
             stop_events += 1
         had_reason = bool(reasons)
