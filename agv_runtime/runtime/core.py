@@ -27,6 +27,7 @@ from agv_runtime.control.kinematics import odometry_velocity, wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
 from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
 from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
+from agv_runtime.perception import Track, make_tracker, pose_at
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics
@@ -164,6 +165,7 @@ class TickOutput:
     # whether a Pause holds the wheels.
     goal_request: Optional[GoalRequest] = None
     paused: bool = False
+    tracks: tuple[Track, ...] = ()  # perception.tracking: obstacles tracked as of the newest scan
 
 
 # ----------------------------------------------------------------------------- the core
@@ -186,6 +188,8 @@ class RuntimeCore:
         self.safety = SafetySupervisor(cfg.safety, self.fields)
         self._odom_prev: Optional[WheelOdometry] = None
         self.measured = STOP
+        self.tracker = make_tracker(cfg, grid)  # None when perception.tracking is off
+        self._tracks: tuple[Track, ...] = ()
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
         self._last_scan_seq = -1
@@ -292,6 +296,10 @@ class RuntimeCore:
         if new_scan:
             self._last_scan_seq = inp.scan_seq
         estimate = self.estimator.estimate() if self._reset_pending is None else None
+        if new_scan and estimate is not None and self.tracker is not None:
+            # Tracking runs on each new scan, with the pose carried back to the scan's instant.
+            at_scan = pose_at(estimate.pose, estimate.v, estimate.omega, inp.scan.stamp - estimate.stamp)
+            self._tracks = self.tracker.update(inp.scan, at_scan, inp.scan.stamp).tracks
 
         plan_job: Optional[PlanJob] = None
         if self._goal_pending is not None and estimate is not None:
@@ -368,6 +376,7 @@ class RuntimeCore:
             localization=loc,
             goal_request=self._goal_request,
             paused=self.motion.paused,
+            tracks=self._tracks,
         )
 
     # ------------------------------------------------------------------ helpers
@@ -383,6 +392,9 @@ class RuntimeCore:
         self.motion.set_goal(goal)
 
     def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
+        if self.tracker is not None:  # map-frame tracks do not survive a pose jump
+            self.tracker.reset()
+            self._tracks = ()
         if isinstance(self.estimator, ScanMatchLocalizer):
             self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
         else:
