@@ -21,6 +21,7 @@ BENCHES: dict[str, tuple[str, str]] = {
     "drives": ("agv_runtime.devtools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
     "tracking": ("agv_runtime.devtools.bench.tracking", "Tracker.update() per 541-beam scan: people in a hall, and a map-less clutter stress case"),
     "loop": ("agv_runtime.devtools.bench.loop", "live runtime tick compute/jitter/CPU with recorder and telemetry on (mock LMS111 + drive)"),
+    "soak": ("agv_runtime.devtools.bench.soak", "the unmodified `agv run` for N minutes against the mocks: RSS, CPU, threads, fds, tick p99, log rate every 10 s"),
 }
 
 
