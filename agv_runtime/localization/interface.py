@@ -33,8 +33,15 @@ class WheelOdometry:
 
 
 class PoseEstimator(Protocol):
-    def reset(self, pose: Pose2D, stamp: float) -> None:
-        """Set the pose (initial pose or an operator's correction)."""
+    """What the runtime core needs from a pose source (odometry or the map-based localizer)."""
+
+    @property
+    def lost(self) -> bool:
+        """True while the estimate cannot be trusted (the robot must not drive)."""
+
+    def reset(self, pose: Pose2D, stamp: float, rough: bool = False) -> None:
+        """Set the pose (initial pose or an operator's correction); ``rough`` asks a localizer
+        for a wide search around it (ignored by odometry)."""
 
     def update_odometry(self, odom: WheelOdometry) -> None:
         """Integrate new cumulative wheel travel."""
@@ -44,3 +51,6 @@ class PoseEstimator(Protocol):
 
     def estimate(self) -> Optional[PoseEstimate]:
         """The newest estimate, or None before the first reset."""
+
+    def status_dict(self) -> dict:
+        """The estimator's own state for telemetry (JSON-ready; empty when it has none)."""

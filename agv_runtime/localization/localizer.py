@@ -236,6 +236,9 @@ class ScanMatchLocalizer:
     def last_match(self) -> Optional[MatchResult]:
         return self._last_match
 
+    def status_dict(self) -> dict:
+        return self.status().as_dict()
+
     def status(self) -> LocalizationStatus:
         sd = np.sqrt(np.maximum(np.diag(self._cov), 0.0))
         return LocalizationStatus(

@@ -35,7 +35,8 @@ class OdometryEstimator:
     def lost(self) -> bool:
         return False
 
-    def reset(self, pose: Pose2D, stamp: float) -> None:
+    def reset(self, pose: Pose2D, stamp: float, rough: bool = False) -> None:
+        """Set the pose; ``rough`` means nothing to odometry (there is no search to widen)."""
         self._pose = pose
         self._stamp = float(stamp)
         self._v = 0.0
@@ -61,3 +62,7 @@ class OdometryEstimator:
         if self._pose is None:
             return None
         return PoseEstimate(self._pose, self._stamp, 1.0, self._v, self._omega)
+
+    def status_dict(self) -> dict:
+        """Odometry has no state worth reporting beyond the pose."""
+        return {}

@@ -20,7 +20,7 @@ import numpy as np
 
 from agv_runtime.planning.astar import MODES, astar
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.planning.keypoints import extract_key_points
+from agv_runtime.planning.keypoints import extract_key_points, thin_key_points
 from agv_runtime.planning.risk import RiskMap, build_risk_map
 
 
@@ -84,7 +84,7 @@ class GlobalPlanner:
     The risk map is built (or taken from the per-map cache) at construction.
     """
 
-    def __init__(self, grid: GridMap, robot_radius: float, cfg_global):
+    def __init__(self, grid: GridMap, robot_radius: float, cfg_global, thin_keys: bool = False):
         if abs(float(grid.origin_yaw)) > 1e-12:
             raise PlanningError(f"map {grid.name!r}: origin yaw {grid.origin_yaw} is not supported (only 0)")
         if cfg_global.risk_mode not in MODES:
@@ -92,6 +92,8 @@ class GlobalPlanner:
         self.grid = grid
         self.robot_radius = float(robot_radius)
         self.cfg = cfg_global
+        # Key-point thinning (robust profile): minimum spacing in cells, 0 = the paper's key points.
+        self.min_spacing_cells = (float(cfg_global.key_point_min_spacing) / grid.resolution) if thin_keys else 0.0
         self.risk_map: RiskMap = build_risk_map(grid, self.robot_radius, cfg_global)
 
     def risk_map_with(self, extra_obstacles_xy: Optional[np.ndarray]) -> RiskMap:
@@ -142,6 +144,7 @@ class GlobalPlanner:
             raise GoalUnreachable(f"goal ({gx:g}, {gy:g}) is unreachable from start ({sx:g}, {sy:g}) "
                                   f"({result.expanded} cells searched)")
         keys = extract_key_points(result.path, rm.risk, self.cfg.key_point_eps)
+        keys = thin_key_points(result.path, keys, rm.risk, self.min_spacing_cells)
         plan_ms = (time.perf_counter() - t0) * 1e3
         px, py = grid.cell_to_world(result.path[:, 0], result.path[:, 1])
         path_xy = np.stack([px, py], axis=1)

@@ -16,6 +16,14 @@ expire) to be stamped into a copy of the map by ``GlobalPlanner.plan(..., extra_
 The shell runs it off the control loop (:meth:`replan`) and hands the result to
 :meth:`install_plan`; the simulator and replay do that synchronously at a fixed tick.
 
+With ``planner.profile: robust`` (the default) the paper's command goes to the layers of
+:mod:`agv_runtime.planning.robust` (obstacle memory, candidate motions against predicted people,
+replanning on the memory, recoveries with a budget), which decide the command; ``paper`` is the
+paper's reading alone, as above.
+
+Plans are handed over with :meth:`install_plan` between periods, from the thread that calls
+:meth:`step` (the runtime core's ``deliver_plan``); there is no second, cross-thread hand-over.
+
 Frames: the pose, plan and goal are in the map frame (metres, radians, REP-103); the scan is in
 the robot frame at that pose.
 """
@@ -23,7 +31,6 @@ the robot frame at that pose.
 from __future__ import annotations
 
 import math
-import threading
 from collections import deque
 from dataclasses import dataclass, field
 from typing import Any, Optional
@@ -34,6 +41,7 @@ from agv_runtime.config.loader import ConfigError
 from agv_runtime.planning.adaptive_window import AdaptiveWindowPlanner, LocalDecision, check_scan, subgoal_polar
 from agv_runtime.planning.direction import DIRECT, NO_REGION, OUTSIDE_FOV, REGIONS
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.robust import NO_PERCEPTION, Perception, RobustLayer
 from agv_runtime.planning.switching import switch_subgoal
 from agv_runtime.planning.velocity import limit_acceleration
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
@@ -45,6 +53,8 @@ GOAL_REACHED = "goal_reached"
 STATUS_NO_REGION = NO_REGION
 STATUS_TURN_TO_SUBGOAL = OUTSIDE_FOV
 REPLANNING = "replanning"
+RECOVERING = "recovering"
+FAILED = "failed"
 
 # Replan reasons.
 STALL = "stall"
@@ -77,7 +87,13 @@ class LocalDiagnostics:
     """What one period decided and why (angles rad robot frame, distances m, time s).
 
     ``status``: "idle" (no plan), "tracking", "goal_reached", "no_region", "turn_to_subgoal",
-    or "replanning" (a replan is pending; the robot keeps tracking the old plan meanwhile).
+    "replanning" (a replan is pending; the robot keeps tracking the old plan meanwhile),
+    "recovering" (robust profile: a recovery behaviour runs, ``recovery`` says which and
+    ``recovery_reason`` why) or "failed" (the recovery budget is spent: ``failure`` says why).
+    Robust profile: ``motion`` is the candidate the motion layer chose ("nominal" = the paper's
+    command), ``admissible`` how many candidates passed its checks, ``people`` the moving tracks it
+    saw, ``people_ttc`` (s) the first predicted contact with one on the chosen motion,
+    ``remaining`` (m) the path still to drive.
     ``mode`` is the local planner's case whatever the status: "regions" (eq. 12-15), "direct"
     (subgoal in plain sight), "no_region", "turn_to_subgoal", or "" when it did not run.
     ``r_win`` is the window used this period and ``r_win_next`` the one for the next (eq. 19);
@@ -117,6 +133,14 @@ class LocalDiagnostics:
     replan_pending: bool = False
     replan_reason: str = ""
     replan_count: int = 0
+    motion: str = ""
+    admissible: int = 0
+    people: int = 0
+    people_ttc: float = math.inf
+    recovery: str = ""
+    recovery_reason: str = ""
+    failure: str = ""
+    remaining: float = math.nan
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-ready values (lists for arrays)."""
@@ -172,7 +196,7 @@ class HybridPlanner:
     (derived from the safety stop zone, see :func:`~agv_runtime.planning.clearance.clearance_margins`).
     """
 
-    def __init__(self, grid: GridMap, cfg: Any, global_planner: Any = None):
+    def __init__(self, grid: GridMap, cfg: Any, global_planner: Any = None, memory: Any = None):
         local = cfg.planner.local
         if not local.r_win_min > cfg.robot.radius:
             raise ConfigError("planner.local.r_win_min",
@@ -191,9 +215,11 @@ class HybridPlanner:
                               "robot.radius, safety.lateral_margin, safety.stop_distance, planner.local.safety_margin), "
                               f"got {local.near_field_range}")
         self._global = global_planner
-        self._lock = threading.Lock()
+        self.robust = cfg.planner.profile == "robust"
+        self._robust = RobustLayer(grid, cfg, memory, self.global_planner().risk_map) if self.robust else None
         self._pending_plan: Any = None
         self._pending_id = 0
+        self._pending_is_replan: Optional[bool] = None
         self._next_id = 0
         self._track: Optional[_Tracking] = None
         self._previous = STOP
@@ -208,13 +234,13 @@ class HybridPlanner:
 
     # ----------------------------------------------------------------- planning (any thread)
     def global_planner(self) -> Any:
-        """The safe A* planner for this grid (built on first use, thread-safe)."""
-        with self._lock:
-            if self._global is None:
-                from agv_runtime.planning.global_planner import GlobalPlanner
+        """The safe A* planner for this grid (built on first use)."""
+        if self._global is None:
+            from agv_runtime.planning.global_planner import GlobalPlanner
 
-                self._global = GlobalPlanner(self.grid, self.cfg.robot.radius, self.cfg.planner.global_)
-            return self._global
+            self._global = GlobalPlanner(self.grid, self.cfg.robot.radius, self.cfg.planner.global_,
+                                         thin_keys=self.robust)
+        return self._global
 
     def plan_to(self, start_xy, goal_xy, extra_obstacles_xy: Optional[np.ndarray] = None) -> Any:
         """Run safe A* + key points (§1-2); does not install. Raises PlanningError subclasses."""
@@ -228,39 +254,47 @@ class HybridPlanner:
     def set_goal(self, pose: Pose2D, goal_xy) -> Any:
         """§5 "on a new goal": plan from ``pose`` to ``goal_xy`` and install; returns the GlobalPlan.
 
-        Callable from a worker thread; the plan takes effect at the next :meth:`step`.
+        The plan takes effect at the next :meth:`step`.
         """
         plan = self.plan_to((pose.x, pose.y), goal_xy)
         self.install_plan(plan)
         return plan
 
-    def install_plan(self, plan: Any) -> int:
+    def install_plan(self, plan: Any, is_replan: Optional[bool] = None) -> int:
         """Hand over a plan (any object with ``path_xy``, ``key_point_indices``, ``key_points_xy``).
 
-        Thread-safe; taken over at the start of the next :meth:`step`. Returns the plan id that
-        diagnostics will report.
+        Call it between periods from the thread that calls :meth:`step`; the plan is taken over
+        at the start of the next one. Returns the plan id that diagnostics will report.
         """
         kp = np.asarray(plan.key_points_xy, dtype=np.float64)
         if kp.ndim != 2 or kp.shape[0] < 1 or kp.shape[1] != 2:
             raise ValueError("plan.key_points_xy must be (K >= 1, 2)")
-        with self._lock:
-            self._next_id += 1
-            self._pending_plan = plan
-            self._pending_id = self._next_id
-            return self._next_id
+        self._next_id += 1
+        self._pending_plan = plan
+        self._pending_id = self._next_id
+        self._pending_is_replan = is_replan
+        return self._next_id
 
     def cancel(self) -> None:
         """Drop the current (and any parked) plan: the planner goes idle and commands stop."""
-        with self._lock:
-            self._pending_plan = None
-            self._cancel = True
+        self._pending_plan = None
+        self._cancel = True
+
+    def replan_failed(self, t: float) -> None:
+        """The shell found no plan for the last request: keep the current plan and ask again later."""
+        self._replan_pending = False
+        if self._robust is not None:
+            self._robust.replan_failed(t)
 
     # ----------------------------------------------------------------- control period
-    def step(self, scan: Scan, pose: Pose2D, t: float) -> StepResult:
-        """One control period at time ``t`` (s): switching, local planner, command (§5)."""
+    def step(self, scan: Scan, pose: Pose2D, t: float, perception: Optional[Perception] = None) -> StepResult:
+        """One control period at time ``t`` (s): switching, local planner, command (§5).
+
+        ``perception``: the moving people and their beams (robust profile; None = nobody)."""
         check_scan(scan)
-        self._take_pending()
-        self._remember(scan, pose, t)
+        self._take_pending(t)
+        if not self.robust:
+            self._remember(scan, pose, t)
         tr = self._track
         if tr is None:
             return self._finish(STOP, LocalDiagnostics(t=t, status=IDLE, replan_count=self._replan_count))
@@ -295,6 +329,9 @@ class HybridPlanner:
 
         dec = self.local.decide(view, scan, dist, theta_gr, final_goal=tr.index == last)
         tr.r_win = dec.r_win_next
+        if self._robust is not None:
+            return self._robust_step(tr, scan, pose, t, view, dec, dist_goal, (gx, gy), base,
+                                     perception or NO_PERCEPTION)
         request, reason = self._watch(tr, dec, dist, t, pose, (gx, gy))
         cmd = limit_acceleration(dec.command, self._previous, self.cfg.robot.acc_max, self.cfg.robot.alpha_max,
                                  self.period)
@@ -310,6 +347,47 @@ class HybridPlanner:
             phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo, phi_star=ch.phi_star,
             dw_rob=dec.dw_rob, raw_command=dec.command, replan_request=request,
             replan_pending=self._replan_pending, replan_reason=reason, **base)
+        return self._finish(cmd, diag)
+
+    # ----------------------------------------------------------------- robust profile
+    def _robust_step(self, tr: "_Tracking", scan: Scan, pose: Pose2D, t: float, view: Any, dec: LocalDecision,
+                     dist_goal: float, goal_xy: tuple[float, float], base: dict, perception: Perception) -> StepResult:
+        """The robust layers decide the command (see :mod:`agv_runtime.planning.robust`)."""
+        mc = self.cfg.planner.motion
+        carrot = min(max(view.r_win, mc.carrot_min), mc.carrot_max)
+        out = self._robust.step(scan, pose, t, dec.command, self._previous, carrot, dist_goal, perception)
+        ch = dec.choice
+        extra = dict(mode=ch.kind, r_win_next=dec.r_win_next, psi=dec.psi, dr=dec.dr, region=ch.region,
+                     phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo,
+                     phi_star=ch.phi_star, dw_rob=dec.dw_rob, raw_command=dec.command, motion=out.motion,
+                     admissible=out.admissible, people=int(np.asarray(perception.people).reshape(-1, 5).shape[0]),
+                     people_ttc=out.people_ttc, recovery=out.recovery, recovery_reason=out.recovery_reason,
+                     remaining=out.remaining)
+        if out.failed:
+            self._track = None
+            self._replan_pending = False
+            return self._finish(STOP, LocalDiagnostics(status=FAILED, failure=out.failed, **extra, **base))
+        rc = self.replan_cfg
+        if self._replan_pending and t - self._last_request_t >= rc.min_interval:
+            self._replan_pending = False  # the shell never answered: may ask again
+        request = None
+        if out.replan and not self._replan_pending:
+            self._replan_pending = True
+            self._replan_reason = out.replan
+            self._last_request_t = t
+            self._replan_count += 1
+            request = ReplanRequest((float(pose.x), float(pose.y)), goal_xy,
+                                    self._robust.replan_obstacles(pose, t), out.replan, t)
+        cmd = limit_acceleration(out.command, self._previous, self.cfg.robot.acc_max, self.cfg.robot.alpha_max,
+                                 self.period)
+        if out.recovery:
+            status = RECOVERING
+        elif self._replan_pending:
+            status = REPLANNING
+        else:
+            status = TRACKING
+        diag = LocalDiagnostics(status=status, replan_request=request, replan_pending=self._replan_pending,
+                                replan_reason=self._replan_reason if self._replan_pending else "", **extra, **base)
         return self._finish(cmd, diag)
 
     # ----------------------------------------------------------------- internals
@@ -341,12 +419,11 @@ class HybridPlanner:
         self._previous = cmd
         return StepResult(cmd, diag)
 
-    def _take_pending(self) -> None:
-        with self._lock:
-            plan, plan_id = self._pending_plan, self._pending_id
-            self._pending_plan = None
-            cancel = self._cancel
-            self._cancel = False
+    def _take_pending(self, t: float) -> None:
+        plan, plan_id = self._pending_plan, self._pending_id
+        self._pending_plan = None
+        cancel = self._cancel
+        self._cancel = False
         if cancel and plan is None:
             self._track = None
             self._replan_pending = False
@@ -357,11 +434,15 @@ class HybridPlanner:
         kpi = np.asarray(plan.key_point_indices, dtype=np.int64)
         path = np.asarray(plan.path_xy, dtype=np.float64)
         old = self._track
-        # A replan keeps the window it had; a new goal starts from r_win_init.
-        keep = old is not None and self._replan_pending and not old.reached
+        # A replan keeps the window it had; a new goal starts from r_win_init. Without the
+        # caller's word (install_plan(plan) alone), a plan that answers a pending request is a replan.
+        replan = self._replan_pending if self._pending_is_replan is None else self._pending_is_replan
+        keep = old is not None and replan and not old.reached
         r_win = old.r_win if keep else self.local_cfg.r_win_init
         self._track = _Tracking(plan=plan, plan_id=plan_id, path_xy=path, key_points_xy=kp,
                                 key_point_indices=kpi, index=1 if kp.shape[0] > 1 else 0, r_win=r_win)
+        if self._robust is not None:
+            self._robust.new_plan(path, new_goal=not keep, t=t)
         self._replan_pending = False
 
     def _remember(self, scan: Scan, pose: Pose2D, t: float) -> None:

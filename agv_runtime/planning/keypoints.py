@@ -105,3 +105,38 @@ def extract_key_points(path_cells: np.ndarray, risk: np.ndarray, eps: float) -> 
     p = np.ascontiguousarray(path_cells, dtype=np.int64).reshape(-1, 2)
     r = np.ascontiguousarray(risk, dtype=np.float64)
     return _extract(p, r, float(eps))
+
+
+@njit("int64[::1](int64[:, ::1], int64[::1], float64[:, ::1], float64)", nogil=True, cache=True)
+def _thin(path, keys, risk, min_cells_sq):
+    n = keys.shape[0]
+    out = np.empty(n, dtype=np.int64)
+    if n == 0:
+        return out
+    out[0] = keys[0]
+    k = 1
+    for a in range(1, n - 1):
+        prev = path[out[k - 1]]
+        here = path[keys[a]]
+        d2 = (here[0] - prev[0]) ** 2 + (here[1] - prev[1]) ** 2
+        nxt = path[keys[a + 1]]
+        if d2 < min_cells_sq and segment_is_safe(risk, prev[0], prev[1], nxt[0], nxt[1], np.inf):
+            continue  # the line past it is out of the C-space: the near key point adds nothing
+        out[k] = keys[a]
+        k += 1
+    if n > 1:
+        out[k] = keys[n - 1]
+        k += 1
+    return out[:k].copy()
+
+
+def thin_key_points(path_cells: np.ndarray, keys: np.ndarray, risk: np.ndarray, min_spacing_cells: float) -> np.ndarray:
+    """Drop key points nearer than ``min_spacing_cells`` (cells) to the previous kept one when the
+    straight segment from that one to the next key point crosses no C-space cell (R < inf).
+    First and last are kept. Beyond the paper (robust profile): key points pile up where the
+    greedy test fails every few cells, e.g. at a robot that replans in a tight spot."""
+    if min_spacing_cells <= 0.0 or keys.shape[0] < 3:
+        return keys
+    p = np.ascontiguousarray(path_cells, dtype=np.int64).reshape(-1, 2)
+    return _thin(p, np.ascontiguousarray(keys, dtype=np.int64), np.ascontiguousarray(risk, dtype=np.float64),
+                 float(min_spacing_cells) ** 2)

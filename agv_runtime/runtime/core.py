@@ -17,18 +17,20 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional, Union
+from typing import Any, Optional, Protocol, Union
 
 import numpy as np
 
 from agv_runtime.config import Config
 from agv_runtime.control.kinematics import wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
-from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
-from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
+from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
+from agv_runtime.localization.localizer import make_pose_estimator
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics
+from agv_runtime.planning.hybrid import FAILED, GOAL_REACHED, RECOVERING, HybridPlanner, LocalDiagnostics, StepResult
+from agv_runtime.planning.obstacle_memory import ObstacleMemory
+from agv_runtime.planning.robust import NO_PERCEPTION, Perception
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 
@@ -138,20 +140,52 @@ class TickOutput:
     localization: dict = field(default_factory=dict)
 
 
+# ----------------------------------------------------------------------------- the parts
+class PeriodPlanner(Protocol):
+    """The per-period planner the core drives: the hybrid planner, or a baseline in the benchmark.
+
+    Plans are handed over between ticks (:meth:`install_plan`, ``is_replan`` False for a new
+    goal's plan); :meth:`step` runs once per tick and may ask for a replan in its diagnostics."""
+
+    def install_plan(self, plan: GlobalPlan, is_replan: Optional[bool] = None) -> int: ...
+
+    def cancel(self) -> None: ...
+
+    def replan_failed(self, t: float) -> None: ...
+
+    def step(self, scan: Scan, pose: Pose2D, t: float, perception: Optional[Perception] = None) -> StepResult: ...
+
+
 # ----------------------------------------------------------------------------- the core
 class RuntimeCore:
     """Deterministic per-tick logic shared by the live runtime, the simulator and replay.
+
+    The parts come in through the constructor (each built from ``cfg`` when not given): the
+    ``global_planner`` (safe A*), the per-period ``planner`` (:class:`PeriodPlanner`), the pose
+    ``estimator`` (:class:`~agv_runtime.localization.interface.PoseEstimator`) and, in the robust
+    profile, the obstacle ``memory``. ``planner_factory(cfg, grid, global_planner, memory)``
+    builds the planner when it needs the core's own parts (the benchmark's baselines).
 
     Not thread-safe except :meth:`compute_plan`, which only reads the immutable risk map and
     may run in a worker thread while ticks go on.
     """
 
-    def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None):
+    def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None, *,
+                 planner: Optional[PeriodPlanner] = None, estimator: Optional[PoseEstimator] = None,
+                 memory: Optional[ObstacleMemory] = None, planner_factory: Any = None):
         self.cfg = cfg
         self.grid = grid
-        self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_)
-        self.planner = HybridPlanner(grid, cfg, self.global_planner)
-        self.estimator = make_pose_estimator(cfg, grid)
+        robust = cfg.planner.profile == "robust"
+        self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_,
+                                                              thin_keys=robust)
+        if memory is None and robust:
+            memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
+        self.memory = memory
+        if planner is None:
+            planner = (planner_factory(cfg, grid, self.global_planner, memory) if planner_factory is not None
+                       else HybridPlanner(grid, cfg, self.global_planner, memory))
+        self.planner: PeriodPlanner = planner
+        self.estimator: PoseEstimator = estimator if estimator is not None else make_pose_estimator(cfg, grid)
         self.safety = SafetySupervisor(cfg.safety)
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
@@ -161,6 +195,8 @@ class RuntimeCore:
         self._open_job: Optional[PlanJob] = None
         self._goal: Optional[tuple[float, float]] = None
         self._mode = "idle"
+        self._failure = ""
+        self._now = 0.0
         self._events: list[str] = []
         x, y, th = cfg.mission.initial_pose
         self._reset_pending: Optional[SetPose] = SetPose(Pose2D(float(x), float(y), float(th)), rough=False)
@@ -185,16 +221,19 @@ class RuntimeCore:
             return
         self._open_job = None
         if outcome.plan is not None:
-            self.planner.install_plan(outcome.plan)
-            self._mode = "driving"
+            self.planner.install_plan(outcome.plan, is_replan=job.reason != "goal")
+            if job.reason == "goal" or self._mode != "recovering":
+                self._mode = "driving"
             self._events.append(f"plan {outcome.job_id} installed ({job.reason})")
         elif job.reason == "goal":
             self._mode = "idle"
             self._goal = None
             self.planner.cancel()
+            self._failure = f"goal rejected: {outcome.error}"
             self._events.append(f"goal rejected: {outcome.error}")
         else:
             # A failed replan keeps the current plan; the local planner keeps dodging.
+            self.planner.replan_failed(self._now)
             self._events.append(f"replan failed: {outcome.error}")
 
     @property
@@ -205,13 +244,20 @@ class RuntimeCore:
     def goal(self) -> Optional[tuple[float, float]]:
         return self._goal
 
+    @property
+    def failure(self) -> str:
+        """Why the last goal failed ("" when none did): rejected, or the recovery budget spent."""
+        return self._failure
+
     # ------------------------------------------------------------------ one tick
     def tick(self, inp: TickInputs) -> TickOutput:
         now = float(inp.now)
+        self._now = now
         estop = release = False
         for cmd in inp.commands:
             if isinstance(cmd, GoalRequest):
                 self._goal_pending = cmd
+                self._failure = ""
             elif isinstance(cmd, EStop):
                 estop = True
                 self._events.append(f"e-stop: {cmd.reason or 'command'}")
@@ -243,6 +289,9 @@ class RuntimeCore:
         if new_scan:
             self._last_scan_seq = inp.scan_seq
         estimate = self.estimator.estimate() if self._reset_pending is None else None
+        perception = NO_PERCEPTION
+        if new_scan and estimate is not None and self.memory is not None:
+            self.memory.update(inp.scan, estimate.pose, perception.moving_beams)
 
         plan_job: Optional[PlanJob] = None
         if self._goal_pending is not None and estimate is not None:
@@ -255,19 +304,32 @@ class RuntimeCore:
         diagnostics: Optional[LocalDiagnostics] = None
         planner_cmd = STOP
         if inp.scan is not None and estimate is not None:
-            result = self.planner.step(inp.scan, estimate.pose, now)
+            result = self.planner.step(inp.scan, estimate.pose, now, perception)
             planner_cmd = result.command
             diagnostics = result.diagnostics
             req = diagnostics.replan_request
             if req is not None and plan_job is None and self._open_job is None:
                 plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan")
-            if diagnostics.status == "goal_reached" and self._mode == "driving":
+            status = diagnostics.status
+            if status == GOAL_REACHED and self._mode in ("driving", "recovering"):
                 self._mode = "arrived"
                 self._events.append(f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
+            elif status == FAILED and self._mode in ("driving", "recovering"):
+                self._mode = "failed"
+                self._failure = diagnostics.failure
+                self._goal = None
+                self._open_job = None
+                self.planner.cancel()
+                self._events.append(f"goal failed: {diagnostics.failure}")
+            elif status == RECOVERING and self._mode == "driving":
+                self._mode = "recovering"
+                self._events.append(f"recovering ({diagnostics.recovery}): {diagnostics.recovery_reason}")
+            elif status != RECOVERING and self._mode == "recovering":
+                self._mode = "driving"
 
         gap = (stop_zone_gap(inp.scan, self.cfg.robot.radius, self.cfg.safety.lateral_margin)
                if inp.scan is not None else math.inf)
-        loc_lost = bool(getattr(self.estimator, "lost", False))
+        loc_lost = bool(self.estimator.lost)
         decision = self.safety.step(
             SafetyInputs(
                 now=now,
@@ -287,10 +349,7 @@ class RuntimeCore:
         wheels = wheel_speeds(command, self.cfg.drives.track_width, self.cfg.drives.wheel_radius, self.max_wheel)
         events = tuple(self._events)
         self._events.clear()
-        loc = {}
-        status = getattr(self.estimator, "status", None)
-        if callable(status):
-            loc = status().as_dict()
+        loc = self.estimator.status_dict()
         return TickOutput(
             now=now,
             pose=estimate,
@@ -316,8 +375,5 @@ class RuntimeCore:
         return job
 
     def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
-        if isinstance(self.estimator, ScanMatchLocalizer):
-            self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
-        else:
-            self.estimator.reset(cmd.pose, odom.stamp)
+        self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
         self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")

@@ -19,5 +19,11 @@ class GlobalPlannerConfig:
         "accumulated", doc="accumulated: entering a cell costs 1 + R; paper: R only in F"
     )
     key_point_eps: float = spec(0.8, gt=0.0, doc="eps of the key-point line test: segment cells need R < eps")
+    key_point_min_spacing: float = spec(
+        0.4,
+        ge=0.0,
+        doc="robust profile: a key point nearer than this (m) to the previous one is dropped when the straight "
+        "line past it stays out of the C-space (no pile-up of key points in tight spots); the paper profile keeps all",
+    )
     unknown_is_obstacle: bool = spec(True, doc="treat unknown map cells as obstacles")
     risk_cutoff: Optional[float] = spec(None, gt=0.0, doc="R = 0 beyond this distance (m); null = no cutoff")

@@ -144,7 +144,7 @@ class _PlanFollower:
         self._cancel = False
         self._previous = STOP
 
-    def install_plan(self, plan) -> int:
+    def install_plan(self, plan, is_replan=None) -> int:
         self.plan_id += 1
         self._pending = plan
         return self.plan_id
@@ -152,6 +152,9 @@ class _PlanFollower:
     def cancel(self) -> None:
         self._pending = None
         self._cancel = True
+
+    def replan_failed(self, t: float) -> None:
+        """Baselines never ask for a replan."""
 
     def _take_pending(self) -> None:
         if self._cancel and self._pending is None:
@@ -173,7 +176,7 @@ class _PlanFollower:
     def _command(self, scan: Scan, pose: Pose2D, t: float) -> tuple[VelocityCommand, str]:
         raise NotImplementedError
 
-    def step(self, scan: Scan, pose: Pose2D, t: float):
+    def step(self, scan: Scan, pose: Pose2D, t: float, perception=None):
         from agv_runtime.planning.hybrid import GOAL_REACHED, IDLE, TRACKING, LocalDiagnostics, StepResult
         from agv_runtime.planning.velocity import limit_acceleration
 
@@ -284,9 +287,8 @@ def make_core(cfg, grid, planner: str = "hybrid", global_planner=None):
 
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r} (expected one of {', '.join(PLANNERS)})")
-    core = RuntimeCore(cfg, grid, global_planner)
     if planner == "astar_pursuit":
-        core.planner = PursuitPlanner(cfg)
-    elif planner == "dwa":
-        core.planner = DwaFollower(cfg)
-    return core
+        return RuntimeCore(cfg, grid, global_planner, planner=PursuitPlanner(cfg))
+    if planner == "dwa":
+        return RuntimeCore(cfg, grid, global_planner, planner=DwaFollower(cfg))
+    return RuntimeCore(cfg, grid, global_planner)

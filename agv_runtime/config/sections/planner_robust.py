@@ -1,0 +1,120 @@
+"""`planner.memory.*`, `planner.motion.*`, `planner.recovery.*`: the layers of the robust profile.
+
+The paper's method (safe A*, key points, adaptive window, switching) stays the core of both
+profiles; ``planner.profile: robust`` (the default) adds an obstacle memory marked and cleared by
+the scans, a candidate-motion layer that scores short rollouts against the memory, the scan and
+the predicted positions of tracked people, periodic replanning on the memory, and recoveries with
+a budget. ``planner.profile: paper`` is the paper's reading alone. Units: metres, seconds,
+radians, m/s.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from agv_runtime.config.loader import ConfigError, spec
+
+
+@dataclass(frozen=True)
+class MemoryConfig:
+    """`planner.memory.*`: the obstacle layer over the map (marked by returns, cleared by rays)."""
+
+    hit: int = spec(4, ge=1, le=100, doc="evidence added to a cell holding a return")
+    miss: int = spec(1, ge=0, le=100, doc="evidence removed from a cell a ray passes through")
+    max_evidence: int = spec(8, ge=1, le=120, doc="evidence is capped here (how many clear passes undo a wall)")
+    occupied: int = spec(
+        3, ge=1, le=120, doc="a cell with at least this much evidence is an obstacle (hit >= occupied: one return marks it)"
+    )
+    mark_range: float = spec(8.0, gt=0.0, doc="returns farther than this (m) do not mark; rays clear up to here at most")
+    clear_invalid: bool = spec(
+        False, doc="clear along beams with no return up to mark_range (off: a black or glass surface gives no echo)"
+    )
+    clear_stop: float = spec(
+        0.08, ge=0.0, doc="rays stop clearing this far (m) short of their return (grazing rays do not erode edges)"
+    )
+    map_tolerance: float = spec(
+        0.08, ge=0.0, doc="a return within this distance (m) of a map obstacle is the map's and is not remembered"
+    )
+    local_radius: float = spec(3.5, gt=0.0, doc="memory cells within this radius (m) feed the local planner")
+
+    def validate(self) -> None:
+        if self.occupied > self.max_evidence:
+            raise ConfigError("occupied", f"expected <= max_evidence ({self.max_evidence}), got {self.occupied}")
+
+
+@dataclass(frozen=True)
+class MotionConfig:
+    """`planner.motion.*`: the candidate-motion layer after the adaptive window (robust profile).
+
+    Each period, arcs of constant curvature at several speeds (forward, stop, turn in place, a
+    slow reverse) are rolled out for ``horizon`` seconds with the acceleration limits, checked
+    exactly against the obstacle points (scan, memory, map) with a margin that grows with speed,
+    and against the predicted positions of moving tracks, and scored: progress to a carrot on the
+    global path, distance to the path, heading, clearance, speed, closeness to the paper's
+    command. The best admissible one is commanded.
+    """
+
+    horizon: float = spec(3.0, gt=0.0, doc="rollout length (s)")
+    dt: float = spec(0.1, gt=0.0, doc="rollout step (s) for the path, progress and people checks")
+    speeds: int = spec(6, ge=2, le=20, doc="forward speeds sampled in (0, robot.v_max]")
+    turn_rates: int = spec(15, ge=3, le=41, doc="turn rates sampled in [-robot.omega_max, robot.omega_max] (odd: 0 included)")
+    reverse_speed: float = spec(0.15, ge=0.0, doc="speed (m/s) of the reverse candidates (0: never reverse)")
+    margin_min: float = spec(0.02, ge=0.0, doc="static clearance (m) kept beyond robot.radius at standstill")
+    margin_per_speed: float = spec(0.2, ge=0.0, doc="static clearance grows by this (s) times the speed (m/s)")
+    reaction_time: float = spec(0.15, ge=0.0, doc="the robot keeps going this long (s) before it brakes")
+    brake_decel: float = spec(1.0, gt=0.0, doc="deceleration (m/s^2) assumed for a stop before an obstacle")
+    people_margin: float = spec(0.15, ge=0.0, doc="clearance (m) kept from a tracked person's predicted disk")
+    people_hard_time: float = spec(2.0, gt=0.0, doc="a predicted contact sooner than this (s) rules a motion out")
+    people_growth: float = spec(0.1, ge=0.0, doc="a predicted person's disk grows by this (m/s) with lookahead")
+    carrot_min: float = spec(0.8, gt=0.0, doc="the carrot on the path is at least this far ahead (m)")
+    carrot_max: float = spec(2.5, gt=0.0, doc="and at most this far (m); in between: the adaptive window r_win")
+    w_carrot: float = spec(1.0, ge=0.0, doc="weight: distance of the rollout's end to the carrot")
+    w_path: float = spec(0.6, ge=0.0, doc="weight: mean distance of the rollout to the path")
+    w_heading: float = spec(0.3, ge=0.0, doc="weight: heading at the end against the bearing to the carrot")
+    w_clearance: float = spec(0.4, ge=0.0, doc="weight: static clearance below clearance_soft")
+    clearance_soft: float = spec(0.3, gt=0.0, doc="clearance (m) below which a motion is penalised")
+    w_speed: float = spec(0.2, ge=0.0, doc="weight: slower than robot.v_max")
+    w_people: float = spec(2.0, ge=0.0, doc="weight: predicted closeness to people within the horizon")
+    w_nominal: float = spec(0.2, ge=0.0, doc="weight: distance to the paper's command (eq. 16-17)")
+    w_reverse: float = spec(0.6, ge=0.0, doc="weight: driving backwards")
+    lane_offsets: tuple[float, ...] = spec(
+        (0.0, -0.4, 0.4, -0.8, 0.8, -1.2, 1.2),
+        doc="lateral offsets (m, + = left of the path) tried, in order of preference, to let people who walk along "
+        "the path pass (right first: people keep right); () = never leave the path for people",
+    )
+    lane_lookahead: float = spec(8.0, gt=0.0, doc="path length (m) over which a lane is checked against people")
+    lane_clearance: float = spec(0.25, ge=0.0, doc="clearance (m) a lane keeps from a person's predicted disk")
+    lane_wall_clearance: float = spec(0.08, ge=0.0, doc="clearance (m) a lane keeps from map and memory obstacles")
+    lane_hold: float = spec(1.5, ge=0.0, doc="a lane is kept at least this long (s) before going back")
+
+    def validate(self) -> None:
+        if self.carrot_max < self.carrot_min:
+            raise ConfigError("carrot_max", f"expected >= carrot_min ({self.carrot_min}), got {self.carrot_max}")
+        if self.dt > self.horizon:
+            raise ConfigError("dt", f"expected <= horizon ({self.horizon}), got {self.dt}")
+
+
+@dataclass(frozen=True)
+class RecoveryConfig:
+    """`planner.recovery.*`: what the robust profile does when progress stalls, and its budget.
+
+    In order, each followed by a replan on the memory: replan with the blocked passage ahead
+    marked for ``block_time`` (another gap, or a detour through another aisle), rotate in place to
+    see, back up along the driven track, wait. After ``max_attempts`` recoveries (or
+    ``max_time`` s since the last real progress) the goal fails with a reason.
+    """
+
+    stall_time: float = spec(6.0, gt=0.0, doc="no progress along the path for this long (s) starts a recovery")
+    stall_distance: float = spec(0.3, gt=0.0, doc="progress: the path still to drive shrank by this much (m)")
+    yield_time: float = spec(
+        20.0, ge=0.0, doc="waiting for moving people does not count as a stall for up to this long (s) in a row"
+    )
+    replan_period: float = spec(2.0, gt=0.0, doc="replan on the memory at most this often (s) when it changed")
+    block_radius: float = spec(0.4, gt=0.0, doc="radius (m) of the passage marked blocked ahead of a stalled robot")
+    block_time: float = spec(40.0, gt=0.0, doc="a passage marked blocked stays so for this long (s)")
+    rotate_angle: float = spec(6.283185307179586, gt=0.0, doc="rotate in place this far (rad) to see around")
+    backup_distance: float = spec(0.5, gt=0.0, doc="back up this far (m) along the driven track")
+    backup_speed: float = spec(0.1, gt=0.0, doc="backing-up speed (m/s)")
+    wait_time: float = spec(5.0, gt=0.0, doc="wait this long (s) for the way to clear")
+    max_attempts: int = spec(8, ge=1, doc="recoveries per goal before it fails")
+    max_time: float = spec(180.0, gt=0.0, doc="time (s) without progress (recoveries included) before the goal fails")

@@ -1,0 +1,440 @@
+"""The robust profile's layers around the paper's planner, per period (beyond the paper).
+
+:class:`HybridPlanner` runs the paper's method every period (key-point switching, the adaptive
+window, eq. 12-17). With ``planner.profile: robust`` it then hands over to :class:`RobustLayer`,
+which decides the command and when to replan:
+
+* the static world near the robot is the scan's returns (people's beams excluded), the obstacle
+  memory and the map where the scan does not see (behind the robot, occluded);
+* :class:`~agv_runtime.planning.motion.MotionSelector` picks the motion (the paper's command among
+  the candidates) against that world and the predicted people;
+* replans on the memory: at once when the path ahead runs into remembered obstacles, and every
+  ``recovery.replan_period`` when the memory changed;
+* :class:`~agv_runtime.planning.recovery.RecoveryManager` turns a stall into recoveries and, past
+  the budget, a failed goal with its reason.
+
+Deterministic: every input is a parameter, state lives in this object and is a function of the
+inputs so far. Frames: map frame (metres, radians, REP-103); scans in the robot frame.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any, Optional
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelector
+from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
+from agv_runtime.planning.velocity import goal_braking_speed
+from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
+
+_EMPTY = np.zeros((0, 2), dtype=np.float64)
+# Path ahead (m) checked against the memory, and given to the motion layer.
+PATH_CHECK_AHEAD = 6.0
+PATH_LOCAL_AHEAD = 4.0
+# Minimum time (s) between two replans of the path-blocked kind.
+BLOCKED_REPLAN_INTERVAL = 0.5
+# A remembered cell this near the robot (m beyond its radius) is left out of replans and checks.
+KEEP_CLEAR = 0.15
+# Static points farther than this (m) do not matter to any candidate motion.
+STATIC_REACH = 4.0
+
+
+@dataclass(frozen=True, eq=False)
+class Perception:
+    """What perception hands the planner for one period: ``people`` (K, 5) moving tracks as
+    [x, y, vx, vy, radius] (map frame, m, m/s); ``moving_beams`` (bool per beam of the scan):
+    returns of those people, which are not static obstacles."""
+
+    people: np.ndarray
+    moving_beams: Optional[np.ndarray] = None
+
+
+NO_PERCEPTION = Perception(np.zeros((0, 5), dtype=np.float64))
+
+
+@dataclass(frozen=True)
+class RobustOutcome:
+    """The layer's decision: the command (before the acceleration limit), a replan reason ("" =
+    none) with the blocked disks to add, and what diagnostics show."""
+
+    command: VelocityCommand
+    replan: str = ""
+    motion: str = ""
+    admissible: int = 0
+    people_ttc: float = math.inf
+    recovery: str = ""
+    recovery_reason: str = ""
+    failed: str = ""
+    remaining: float = math.nan
+
+
+def boundary_points(grid: GridMap, unknown_is_obstacle: bool) -> np.ndarray:
+    """bool [ny, nx]: obstacle cells of the map with a free 4-neighbour (the walls' faces)."""
+    mask = grid.obstacle_mask(unknown_is_obstacle)
+    padded = np.pad(mask, 1, constant_values=True)
+    inner = padded[1:-1, 1:-1]
+    all_nb = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
+    return inner & ~all_nb
+
+
+class RobustLayer:
+    """See the module docstring. ``cfg``: the whole Config; ``memory``: the obstacle memory (an
+    :class:`~agv_runtime.planning.obstacle_memory.ObstacleMemory` or None)."""
+
+    def __init__(self, grid: GridMap, cfg: Any, memory: Any = None, risk_map: Any = None):
+        self.grid = grid
+        self.risk_map = risk_map  # the map's RiskMap (C-space distances), for the lanes
+        self.cfg = cfg
+        self.memory = memory
+        r = cfg.robot
+        self.radius = float(r.radius)
+        self.motion = MotionSelector(cfg.planner.motion, r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max)
+        self.recovery = RecoveryManager(cfg.planner.recovery)
+        self.rcfg = cfg.planner.recovery
+        self._faces = boundary_points(grid, cfg.planner.global_.unknown_is_obstacle)
+        self._trail: deque[tuple[float, float]] = deque(maxlen=400)
+        self._blocked: list[tuple[float, float, float, float]] = []  # x, y, radius, until
+        self._last_request_t = -math.inf
+        self._planned_version = -1
+        self._path_index = 0
+        self._cum = np.zeros(1)
+        self._path = _EMPTY
+        self._last_theta: Optional[float] = None
+        self._last_choice: Optional[MotionChoice] = None
+        self._failed = ""
+        self._behaviour_from = (0.0, 0.0)
+        self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
+        self._lane_since = -math.inf
+
+    # ------------------------------------------------------------------ plan hand-over
+    def new_plan(self, path_xy: np.ndarray, new_goal: bool, t: float) -> None:
+        """A plan was installed (a new goal, or a replan of the current one)."""
+        self._path = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
+        seg = np.hypot(*np.diff(self._path, axis=0).T) if self._path.shape[0] > 1 else np.zeros(0)
+        self._cum = np.concatenate([[0.0], np.cumsum(seg)])
+        self._path_index = 0
+        remaining = float(self._cum[-1])
+        if new_goal:
+            self.recovery.reset(t, remaining)
+            self._blocked.clear()
+            self._trail.clear()
+            self._failed = ""
+        else:
+            self.recovery.new_plan(remaining)
+        self._planned_version = self.memory.version if self.memory is not None else -1
+
+    def replan_failed(self, t: float) -> None:
+        """The shell could not plan around what the robot saw (no path): keep the current plan."""
+        self._last_request_t = t
+
+    # ------------------------------------------------------------------ per period
+    def step(self, scan: Scan, pose: Pose2D, t: float, nominal: VelocityCommand, previous: VelocityCommand,
+             carrot_distance: float, dist_goal: float, perception: Perception) -> RobustOutcome:
+        cfg = self.cfg
+        self._record_trail(pose)
+        remaining = self._advance(pose)
+        people = np.asarray(perception.people, dtype=np.float64).reshape(-1, 5)
+        points = self.static_points(scan, pose, perception.moving_beams)
+        v_cap = goal_braking_speed(dist_goal, cfg.planner.local.goal_tolerance, cfg.robot.acc_max) \
+            if cfg.planner.local.goal_braking else math.inf
+        self._choose_lane(pose, people, points, t)
+        reference = self.path_ahead()
+        if self.lane != 0.0:
+            reference = self._offset(reference, pose, self.lane)
+        inputs = MotionInputs(pose, previous.v, previous.omega, points, people, reference,
+                              carrot_distance, nominal, v_cap, nominal_weight=1.0 if self.lane == 0.0 else 0.0)
+        yielding = self._last_choice is not None and people.shape[0] > 0 and (
+            self._last_choice.kind == "escape" or self._last_choice.people_ttc < cfg.planner.motion.horizon)
+        rec = self.recovery.step(t, remaining, yielding)
+        if rec.failed:
+            self._failed = rec.failed
+            return RobustOutcome(STOP, failed=rec.failed, remaining=remaining)
+        replan = ""
+        if rec.block:
+            self._block_ahead(pose, t)
+        if rec.replan:
+            replan = rec.replan
+        cmd, motion, choice = self._behaviour(rec, inputs, pose, t)
+        if not replan:
+            replan = self._replan_trigger(pose, t)
+        if replan:
+            self._last_request_t = t
+        self._last_choice = choice
+        self._last_theta = pose.theta
+        return RobustOutcome(cmd, replan, motion, choice.admissible if choice else 0,
+                             choice.people_ttc if choice else math.inf, rec.active.value if rec.active else "",
+                             rec.reason, "", remaining)
+
+    # ------------------------------------------------------------------ behaviours
+    def _behaviour(self, rec: RecoveryStep, inputs: MotionInputs, pose: Pose2D,
+                   t: float) -> tuple[VelocityCommand, str, Optional[MotionChoice]]:
+        kind = self.recovery.active
+        if kind is Recovery.NONE:
+            choice = self.motion.select(inputs)
+            return choice.command, choice.kind, choice
+        if rec.started:
+            self._behaviour_from = (pose.x, pose.y)
+        elif kind is Recovery.ROTATE and self._last_theta is not None:
+            self.recovery.turned += abs((pose.theta - self._last_theta + math.pi) % (2.0 * math.pi) - math.pi)
+        elif kind is Recovery.BACKUP:
+            self.recovery.backed = math.hypot(pose.x - self._behaviour_from[0], pose.y - self._behaviour_from[1])
+        if self.recovery.behaviour_done(t):
+            self.recovery.finish(t)
+            self._last_request_t = -math.inf  # replan at once after the behaviour
+            choice = self.motion.select(inputs)
+            return choice.command, choice.kind, choice
+        if kind is Recovery.ROTATE:
+            cmd = VelocityCommand(0.0, 0.6 * self.cfg.robot.omega_max)
+        elif kind is Recovery.BACKUP:
+            cmd = self._backup_command(pose)
+        else:
+            cmd = STOP
+        # A behaviour never runs into people or, backing up, into what is behind.
+        check = self.motion.evaluate(inputs, cmd)
+        if check.admissible == 0:
+            if kind is Recovery.BACKUP:
+                self.recovery.backed = self.rcfg.backup_distance  # no room behind: end it
+            choice = self.motion.select(inputs)
+            return choice.command, choice.kind, choice
+        return cmd, kind.value, check
+
+    def _backup_command(self, pose: Pose2D) -> VelocityCommand:
+        """Reverse along the trail: steer the robot's rear toward the trail point ~0.3 m back."""
+        speed = self.rcfg.backup_speed
+        target = None
+        for x, y in reversed(self._trail):
+            if math.hypot(x - pose.x, y - pose.y) >= 0.3:
+                target = (x, y)
+                break
+        if target is None:
+            return VelocityCommand(-speed, 0.0)
+        bearing = math.atan2(target[1] - pose.y, target[0] - pose.x) - pose.theta
+        err = (bearing - math.pi + math.pi) % (2.0 * math.pi) - math.pi  # rear direction error
+        omega = max(-0.5 * self.cfg.robot.omega_max, min(0.5 * self.cfg.robot.omega_max, 1.5 * err))
+        return VelocityCommand(-speed, omega)
+
+    # ------------------------------------------------------------------ replanning
+    def _replan_trigger(self, pose: Pose2D, t: float) -> str:
+        mem = self.memory
+        if mem is None or self._path.shape[0] == 0:
+            return ""
+        since = t - self._last_request_t
+        if since >= BLOCKED_REPLAN_INTERVAL and self.path_blocked(pose):
+            return "blocked"
+        if mem.version != self._planned_version and since >= self.rcfg.replan_period:
+            return "memory"
+        return ""
+
+    def path_blocked(self, pose: Pose2D) -> bool:
+        """Whether the path ahead (``PATH_CHECK_AHEAD`` m) passes within robot.radius of a
+        remembered obstacle (i.e. through the memory's C-space), beyond the robot's own spot."""
+        ahead = self._path_slice(PATH_CHECK_AHEAD)
+        if ahead.shape[0] == 0:
+            return False
+        pts = self.memory.points_near(pose.x, pose.y, PATH_CHECK_AHEAD + self.radius)
+        if pts.shape[0] == 0:
+            return False
+        far = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > self.radius + KEEP_CLEAR
+        ahead = ahead[far]
+        if ahead.shape[0] == 0:
+            return False
+        d, _ = cKDTree(pts).query(ahead, distance_upper_bound=self.radius)
+        return bool(np.isfinite(d).any())
+
+    def replan_obstacles(self, pose: Pose2D, t: float) -> np.ndarray:
+        """(M, 2) map-frame points to stamp into the map for a replan: the remembered obstacles
+        (except those at the robot's own spot) and the passages marked blocked."""
+        self._blocked = [b for b in self._blocked if b[3] > t]
+        parts = []
+        if self.memory is not None:
+            pts = self.memory.occupied_xy()
+            if pts.shape[0]:
+                keep = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y) > self.radius + KEEP_CLEAR
+                parts.append(pts[keep])
+        res = self.grid.resolution
+        for bx, by, br, _ in self._blocked:
+            k = int(math.ceil(br / res))
+            off = np.arange(-k, k + 1) * res
+            gx, gy = np.meshgrid(bx + off, by + off)
+            inside = (gx - bx) ** 2 + (gy - by) ** 2 <= br * br
+            disk = np.stack([gx[inside], gy[inside]], axis=1)
+            disk = disk[np.hypot(disk[:, 0] - pose.x, disk[:, 1] - pose.y) > self.radius + KEEP_CLEAR]
+            parts.append(disk)
+        return np.concatenate(parts, axis=0) if parts else _EMPTY
+
+    def _block_ahead(self, pose: Pose2D, t: float) -> None:
+        """Mark the passage the robot is stuck at: the path point ~0.6 m ahead, for block_time."""
+        ahead = self._path_slice(1.2)
+        if ahead.shape[0] == 0:
+            return
+        d = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y)
+        k = int(np.argmin(np.abs(d - (self.radius + self.rcfg.block_radius + 0.05))))
+        gx, gy = self._path[-1]
+        if math.hypot(ahead[k, 0] - gx, ahead[k, 1] - gy) <= self.rcfg.block_radius + self.radius:
+            return  # the goal itself is there: blocking it would only make the goal unreachable
+        self._blocked.append((float(ahead[k, 0]), float(ahead[k, 1]), self.rcfg.block_radius,
+                              t + self.rcfg.block_time))
+
+    # ------------------------------------------------------------------ lanes for people
+    def _choose_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float) -> None:
+        """Pick the lateral offset of the reference (``planner.motion.lane_offsets``, in order)
+        whose lane no moving person is predicted to cross near the robot, and that stays clear of
+        the map and the memory; keep a lane ``lane_hold`` s before going back."""
+        mc = self.cfg.planner.motion
+        offsets = tuple(mc.lane_offsets)
+        if not offsets:
+            self.lane = 0.0
+            return
+        if people.shape[0] == 0:
+            if t - self._lane_since >= mc.lane_hold:
+                self.lane = 0.0
+            return
+        ahead = self._path_slice(mc.lane_lookahead)
+        if ahead.shape[0] < 2:
+            self.lane = 0.0
+            return
+        step = max(1, int(round(0.2 / max(self.grid.resolution, 1e-3))))
+        base, normals = ahead[::step], self._normals(ahead)[::step]
+        seg = np.hypot(*np.diff(np.vstack([[pose.x, pose.y], base]), axis=0).T)
+        times = np.cumsum(seg) / max(0.8 * self.cfg.robot.v_max, 1e-3)
+        ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg[1:])]) / 1.0, 0.0, 1.0)[:, None]
+        tree = cKDTree(points) if points.shape[0] else None
+        free = [o for o in offsets
+                if self._lane_free(base + o * ramp * normals, o, times, people, tree)]
+        if not free:
+            return  # no lane is clear: keep the current one, the motion layer yields
+        if self.lane in free:
+            # A clear lane is kept unless a preferred one has been clear long enough.
+            if offsets.index(free[0]) < offsets.index(self.lane) if self.lane in offsets else True:
+                if t - self._lane_since >= mc.lane_hold:
+                    self.lane = free[0]
+                    self._lane_since = t
+            return
+        self.lane = free[0]
+        self._lane_since = t
+
+    def _lane_free(self, lane: np.ndarray, offset: float, times: np.ndarray, people: np.ndarray,
+                   tree: Optional[cKDTree]) -> bool:
+        """No person is predicted within ``lane_clearance`` of the robot driving the lane (points
+        reached at ``times`` s), and a lane beside the path stays clear of the map and memory."""
+        mc = self.cfg.planner.motion
+        if offset != 0.0 and not self._lane_clear_of_static(lane, tree):
+            return False
+        qx = people[:, 0][None, :] + people[:, 2][None, :] * times[:, None]
+        qy = people[:, 1][None, :] + people[:, 3][None, :] * times[:, None]
+        gap = np.hypot(lane[:, 0][:, None] - qx, lane[:, 1][:, None] - qy) - self.radius - people[:, 4][None, :]
+        return not bool((gap < mc.lane_clearance).any())
+
+    def _lane_clear_of_static(self, lane: np.ndarray, tree: Optional[cKDTree]) -> bool:
+        need = self.radius + self.cfg.planner.motion.lane_wall_clearance
+        rm = self.risk_map
+        if rm is not None:
+            g = self.grid
+            i, j = g.world_to_cell(lane[:, 0], lane[:, 1])
+            if not g.in_bounds(i, j).all():
+                return False
+            # distance: cells from the cell to the map's C-space (radius-inflated obstacles).
+            if (rm.distance[j, i] * g.resolution < need - self.radius).any():
+                return False
+        if tree is not None:
+            d, _ = tree.query(lane, distance_upper_bound=need)
+            if np.isfinite(d).any():
+                return False
+        return True
+
+    @staticmethod
+    def _normals(ahead: np.ndarray) -> np.ndarray:
+        """Unit left normals (N, 2) of a polyline."""
+        tang = np.gradient(ahead, axis=0)
+        norm = np.hypot(tang[:, 0], tang[:, 1])
+        norm[norm == 0.0] = 1.0
+        return np.stack([-tang[:, 1] / norm, tang[:, 0] / norm], axis=1)
+
+    def _offset(self, ahead: np.ndarray, pose: Pose2D, offset: float) -> np.ndarray:
+        """The path points shifted ``offset`` (m, + left) along their normals, ramping in over the
+        first metre ahead of the robot so the reference does not jump sideways."""
+        if ahead.shape[0] < 2 or offset == 0.0:
+            return ahead
+        seg = np.hypot(*np.diff(ahead, axis=0).T)
+        ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg)]) / 1.0, 0.0, 1.0)[:, None]
+        return ahead + offset * ramp * self._normals(ahead)
+
+    # ------------------------------------------------------------------ world and path
+    def static_points(self, scan: Scan, pose: Pose2D, moving_beams: Optional[np.ndarray]) -> np.ndarray:
+        """(P, 2) map-frame static obstacle points near the robot: the scan's returns (people's
+        beams left out), and memory cells and map faces the scan does not see right now."""
+        ok = scan.valid & (scan.ranges >= scan.range_min) & (scan.ranges < STATIC_REACH)
+        if moving_beams is not None:
+            ok &= ~np.asarray(moving_beams, dtype=bool)
+        a = scan.angles[ok] + pose.theta
+        r = scan.ranges[ok]
+        parts = [np.stack([pose.x + r * np.cos(a), pose.y + r * np.sin(a)], axis=1)]
+        unseen = [self._faces_near(pose, STATIC_REACH * 0.75)]
+        if self.memory is not None:
+            unseen.append(self.memory.points_near(pose.x, pose.y, self.cfg.planner.memory.local_radius))
+        cand = np.concatenate(unseen, axis=0)
+        if cand.shape[0]:
+            parts.append(cand[~self._seen_by(scan, pose, cand)])
+        return np.concatenate(parts, axis=0)
+
+    @staticmethod
+    def _seen_by(scan: Scan, pose: Pose2D, pts: np.ndarray) -> np.ndarray:
+        """bool per point: the scan looks at it and its beam reaches (about) that far, so the
+        scan's own returns already say what is there."""
+        dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
+        d = np.hypot(dx, dy)
+        b = np.arctan2(dy, dx) - pose.theta
+        b = (b + math.pi) % (2.0 * math.pi) - math.pi
+        k = np.rint((b - scan.angle_min) / scan.angle_increment).astype(np.int64)
+        inside = (k >= 0) & (k < scan.count)
+        kk = np.clip(k, 0, scan.count - 1)
+        return inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
+
+    def _faces_near(self, pose: Pose2D, radius: float) -> np.ndarray:
+        g = self.grid
+        i0, j0 = g.world_to_cell(pose.x - radius, pose.y - radius)
+        i1, j1 = g.world_to_cell(pose.x + radius, pose.y + radius)
+        i0, j0 = max(int(i0), 0), max(int(j0), 0)
+        i1, j1 = min(int(i1), g.width - 1), min(int(j1), g.height - 1)
+        if i1 < i0 or j1 < j0:
+            return _EMPTY
+        jj, ii = np.nonzero(self._faces[j0:j1 + 1, i0:i1 + 1])
+        if ii.size == 0:
+            return _EMPTY
+        x, y = g.cell_to_world(ii + i0, jj + j0)
+        return np.stack([x, y], axis=1)
+
+    def _advance(self, pose: Pose2D) -> float:
+        """Move the progress index to the nearest path vertex ahead; the path still to drive (m)."""
+        path = self._path
+        if path.shape[0] == 0:
+            return math.inf
+        lo = self._path_index
+        hi = min(path.shape[0], lo + 200)
+        seg = path[lo:hi]
+        d = np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)
+        k = int(np.argmin(d))
+        self._path_index = lo + k
+        return float(self._cum[-1] - self._cum[self._path_index] + d[k])
+
+    def _path_slice(self, length: float) -> np.ndarray:
+        path = self._path
+        if path.shape[0] == 0:
+            return _EMPTY
+        i = self._path_index
+        j = int(np.searchsorted(self._cum, self._cum[i] + length, side="right"))
+        return path[i:max(j, i + 1)]
+
+    def path_ahead(self) -> np.ndarray:
+        return self._path_slice(PATH_LOCAL_AHEAD)
+
+    def _record_trail(self, pose: Pose2D) -> None:
+        if not self._trail or math.hypot(pose.x - self._trail[-1][0], pose.y - self._trail[-1][1]) >= 0.05:
+            if self.recovery.active is not Recovery.BACKUP:
+                self._trail.append((pose.x, pose.y))
