@@ -1,4 +1,5 @@
-"""HybridPlanner: closed loop around an unknown box, determinism, statuses, replanning."""
+"""HybridPlanner in the paper profile: closed loop around an unknown box, determinism, statuses,
+replanning. (The robust profile's layers are tested in test_robust_planner.py.)"""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ PAPER_SETS = {"kgt0.6_ksmo0.3_ksaf0.1": (0.6, 0.3, 0.1), "kgt0.5_ksmo0.2_ksaf0.3
 
 
 def make_cfg(k_gt=0.6, k_smo=0.3, k_saf=0.1, *extra):
-    return load_config(None, [f"planner.local.k_gt={k_gt}", f"planner.local.k_smo={k_smo}",
+    return load_config(None, ["planner.profile=paper", f"planner.local.k_gt={k_gt}", f"planner.local.k_smo={k_smo}",
                               f"planner.local.k_saf={k_saf}", *extra])
 
 

@@ -45,7 +45,9 @@ def test_replay_reproduces_every_logged_command_bit_for_bit(run180, capsys):
     rc, s = replay_json(capsys, run180.files[0])
     assert rc == 0 and s["match"] is True
     assert s["ticks"] == s["replayed"] == 180 and s["ticks_differing"] == 0 and s["commands_differing"] == 0
-    assert s["input_differences"] == 0 and s["first_divergence"] is None and s["plans_computed"] == 1
+    # The goal's plan, then the robust profile's replans around the box in its obstacle memory.
+    assert s["input_differences"] == 0 and s["first_divergence"] is None
+    assert s["plans_computed"] == 1 + s["replans"] and s["replans"] >= 1
     assert s["speedup"] > 1.0  # offline, faster than the run took
 
     # Independently of the log's own records: the replayed commands are the ones the rig's core

@@ -31,9 +31,10 @@ def setup(name, *overrides):
     return scn, cfg, load_scenario_map(scn)
 
 
+@pytest.mark.parametrize("profile", ["robust", "paper"])
 @pytest.mark.parametrize("name", PAPER + HARDER)
-def test_suite_scenario_passes_with_the_hybrid_planner(name):
-    scn, cfg, grid = setup(name)
+def test_suite_scenario_passes_with_the_hybrid_planner(name, profile):
+    scn, cfg, grid = setup(name, f"planner.profile={profile}")
     res = run_scenario_core(scn, cfg, grid)
     s = res.summary
     assert s.reached and not s.collision, (s.to_json(), s.extra, res.events[-3:])
@@ -47,16 +48,20 @@ def test_suite_scenario_passes_with_the_hybrid_planner(name):
         # A static scene: the planner keeps its margin outside the safety stop zone on its own,
         # so the protective stop never fires and the disk stays clear of the zone's width.
         assert s.stop_events == 0, (s.stop_events, s.extra["stop_reason_ticks"])
-        assert s.min_clearance_m > cfg.safety.lateral_margin + 0.5 * cfg.planner.local.safety_margin
+        if profile == "paper":
+            assert s.min_clearance_m > cfg.safety.lateral_margin + 0.5 * cfg.planner.local.safety_margin
+        else:
+            # The robust profile's margin shrinks with speed (planner.motion.margin_*).
+            assert s.min_clearance_m > cfg.planner.motion.margin_min
 
 
 def test_blocked_aisle_needs_the_line_of_sight_switching_fix():
     # Without it the robot heads back into the blocked aisle after each replan (see
     # agv_runtime.planning.switching); the fixed planner gets out and through within 120 s.
-    scn, cfg, grid = setup("blocked_aisle_replan", "planner.local.switch_line_of_sight=false")
+    scn, cfg, grid = setup("blocked_aisle_replan", "planner.profile=paper", "planner.local.switch_line_of_sight=false")
     res = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg), 120.0)
     assert not res.summary.reached and res.summary.replans >= 2
-    scn, cfg, grid = setup("blocked_aisle_replan")
+    scn, cfg, grid = setup("blocked_aisle_replan", "planner.profile=paper")
     res = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg), 120.0)
     assert res.summary.reached and res.summary.replans >= 1
 
@@ -115,7 +120,9 @@ def test_noisy_odometry_fails_alone_and_passes_with_the_localizer():
     bad = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg),
                    good.summary.time_s + 10.0)
     assert not bad.summary.reached
-    assert bad.summary.extra["pose_max_m"] > 1.0
+    # Drift, not the planner, is why: the estimate is off by far more than the goal tolerance
+    # (the robust profile stops once the drifted estimate runs into the map; the paper's drifts on).
+    assert bad.summary.extra["pose_max_m"] > 0.5
 
 
 def test_baselines_run_under_the_same_safety_supervisor():

@@ -111,8 +111,13 @@ class GlobalPlanner:
             return self.risk_map
         return build_risk_map(self.grid, self.robot_radius, self.cfg, extra_obstacle_cells=cells)
 
-    def plan(self, start_xy, goal_xy, extra_obstacles_xy: Optional[np.ndarray] = None) -> GlobalPlan:
+    def plan(self, start_xy, goal_xy, extra_obstacles_xy: Optional[np.ndarray] = None,
+             start_tolerance: float = 0.0) -> GlobalPlan:
         """Plan from ``start_xy`` to ``goal_xy`` (metres, map frame).
+
+        ``start_tolerance`` (m, beyond the paper): a start inside the C-space (a robot squeezed
+        past an obstacle, whose cell centre lies a few cm inside the inflation) moves to the
+        nearest free cell within this distance; the path then begins there. 0 = refuse it.
 
         ``extra_obstacles_xy`` (M, 2) metres: points stamped as obstacles (then C-space inflated)
         into a copy of the map, for a replan around obstacles the LiDAR saw; points outside the
@@ -132,6 +137,8 @@ class GlobalPlanner:
             raise GoalOutsideMap(f"goal ({gx:g}, {gy:g}) is outside the map "
                                  f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g} m)")
         rm = self.risk_map_with(extra_obstacles_xy)
+        if rm.cspace[sj, si] and start_tolerance > 0.0:
+            si, sj = _nearest_free(rm.cspace, si, sj, start_tolerance / grid.resolution)
         if rm.cspace[sj, si]:
             raise StartInObstacle(f"start ({sx:g}, {sy:g}) cell ({si}, {sj}) is within the robot radius "
                                   f"{self.robot_radius:g} m of an obstacle")
@@ -160,6 +167,22 @@ class GlobalPlanner:
             risk_ms=rm.build_ms,
             risk_mode=self.cfg.risk_mode,
         )
+
+
+def _nearest_free(cspace: np.ndarray, i: int, j: int, radius_cells: float) -> tuple[int, int]:
+    """The free (non C-space) cell nearest (i, j) within ``radius_cells``, or (i, j) itself."""
+    k = int(np.ceil(radius_cells))
+    ny, nx = cspace.shape
+    i0, i1, j0, j1 = max(i - k, 0), min(i + k, nx - 1), max(j - k, 0), min(j + k, ny - 1)
+    jj, ii = np.nonzero(~cspace[j0:j1 + 1, i0:i1 + 1])
+    if ii.size == 0:
+        return i, j
+    ii, jj = ii + i0, jj + j0
+    d2 = (ii - i) ** 2 + (jj - j) ** 2
+    m = int(np.argmin(d2))  # first minimum: row-major order, deterministic
+    if d2[m] > radius_cells * radius_cells:
+        return i, j
+    return int(ii[m]), int(jj[m])
 
 
 def _xy(value, what: str) -> tuple[float, float]:

@@ -41,6 +41,7 @@ from agv_runtime.config.loader import ConfigError
 from agv_runtime.planning.adaptive_window import AdaptiveWindowPlanner, LocalDecision, check_scan, subgoal_polar
 from agv_runtime.planning.direction import DIRECT, NO_REGION, OUTSIDE_FOV, REGIONS
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.obstacle_memory import ObstacleMemory
 from agv_runtime.planning.robust import NO_PERCEPTION, Perception, RobustLayer
 from agv_runtime.planning.switching import switch_subgoal
 from agv_runtime.planning.velocity import limit_acceleration
@@ -216,7 +217,12 @@ class HybridPlanner:
                               f"got {local.near_field_range}")
         self._global = global_planner
         self.robust = cfg.planner.profile == "robust"
-        self._robust = RobustLayer(grid, cfg, memory, self.global_planner().risk_map) if self.robust else None
+        if self.robust and memory is None:
+            memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
+        # The obstacle memory (robust profile), updated here with every new scan.
+        self.memory = memory if self.robust else None
+        self._memory_stamp = math.nan
+        self._robust = RobustLayer(grid, cfg, self.memory, self.global_planner().risk_map) if self.robust else None
         self._pending_plan: Any = None
         self._pending_id = 0
         self._pending_is_replan: Optional[bool] = None
@@ -295,6 +301,9 @@ class HybridPlanner:
         self._take_pending(t)
         if not self.robust:
             self._remember(scan, pose, t)
+        elif self.memory is not None and scan.stamp != self._memory_stamp:
+            self._memory_stamp = scan.stamp
+            self.memory.update(scan, pose, (perception or NO_PERCEPTION).moving_beams)
         tr = self._track
         if tr is None:
             return self._finish(STOP, LocalDiagnostics(t=t, status=IDLE, replan_count=self._replan_count))

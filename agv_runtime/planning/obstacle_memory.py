@@ -34,10 +34,11 @@ _EMPTY_XY = np.zeros((0, 2), dtype=np.float64)
 def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss, cap, occupied, bbox):
     """Clear along every ray up to ``clear_to[k]`` (cells, map grid units from the map origin),
     then add ``hit`` at the end cell of every beam with ``mark[k]``. ``bbox`` [imin, imax, jmin,
-    jmax] grows to cover every cell that became occupied. Returns the number of cells that crossed
-    the ``occupied`` threshold (either way)."""
+    jmax] grows to cover every cell that became occupied. Returns (cells that became occupied,
+    cells that stopped being occupied)."""
     ny, nx = evidence.shape
-    flips = 0
+    up = 0
+    down = 0
     n = angles.shape[0]
     for k in range(n):
         length = clear_to[k]
@@ -70,7 +71,7 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
                     if ne < 0:
                         ne = 0
                     if e >= occupied and ne < occupied:
-                        flips += 1
+                        down += 1
                     evidence[j, i] = ne
             else:
                 break
@@ -96,7 +97,7 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
         if ne > cap:
             ne = cap
         if e < occupied and ne >= occupied:
-            flips += 1
+            up += 1
             if i < bbox[0]:
                 bbox[0] = i
             if i > bbox[1]:
@@ -106,7 +107,7 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
             if j > bbox[3]:
                 bbox[3] = j
         evidence[j, i] = ne
-    return flips
+    return up, down
 
 
 class ObstacleMemory:
@@ -130,6 +131,7 @@ class ObstacleMemory:
         self.version = 0
         # Cells ever marked lie in this box [imin, imax, jmin, jmax] (empty while imin > imax).
         self._bbox = np.array([grid.width, -1, grid.height, -1], dtype=np.int64)
+        self._count = 0
 
     # ------------------------------------------------------------------ update
     def update(self, scan: Scan, pose: Pose2D, skip: Optional[np.ndarray] = None) -> int:
@@ -147,11 +149,12 @@ class ObstacleMemory:
         angles = scan.angles + pose.theta
         ox = (pose.x - g.origin_x) / res
         oy = (pose.y - g.origin_y) / res
-        flips = _trace(self.evidence, self.map_near, ox, oy, angles, r / res, clear_m / res, mark,
-                       int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied), self._bbox)
-        if flips:
+        up, down = _trace(self.evidence, self.map_near, ox, oy, angles, r / res, clear_m / res, mark,
+                          int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied), self._bbox)
+        self._count += up - down
+        if up or down:
             self.version += 1
-        return int(flips)
+        return int(up + down)
 
     def clear_disk(self, x: float, y: float, radius: float) -> int:
         """Forget every cell whose centre is within ``radius`` (m) of (x, y); returns how many
@@ -171,6 +174,7 @@ class ObstacleMemory:
         block[inside] = 0
         if removed:
             self.version += 1
+            self._count -= removed
         return removed
 
     # ------------------------------------------------------------------ queries
@@ -225,4 +229,5 @@ class ObstacleMemory:
 
     @property
     def occupied_count(self) -> int:
-        return int(self.occupied_cells().shape[0])
+        """How many cells the memory holds as obstacles (kept up to date by every update)."""
+        return self._count

@@ -41,6 +41,9 @@ PATH_LOCAL_AHEAD = 4.0
 BLOCKED_REPLAN_INTERVAL = 0.5
 # A remembered cell this near the robot (m beyond its radius) is left out of replans and checks.
 KEEP_CLEAR = 0.15
+# The memory gained or lost this many cells since the last plan: worth a periodic replan (edge
+# cells of a seen obstacle flicker between scans; they are no reason to plan again).
+MEMORY_REPLAN_CELLS = 8
 # Static points farther than this (m) do not matter to any candidate motion.
 STATIC_REACH = 4.0
 
@@ -101,7 +104,7 @@ class RobustLayer:
         self._trail: deque[tuple[float, float]] = deque(maxlen=400)
         self._blocked: list[tuple[float, float, float, float]] = []  # x, y, radius, until
         self._last_request_t = -math.inf
-        self._planned_version = -1
+        self._planned_count = 0
         self._path_index = 0
         self._cum = np.zeros(1)
         self._path = _EMPTY
@@ -109,6 +112,7 @@ class RobustLayer:
         self._last_choice: Optional[MotionChoice] = None
         self._failed = ""
         self._behaviour_from = (0.0, 0.0)
+        self._retry_after = -math.inf
         self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
         self._lane_since = -math.inf
 
@@ -127,11 +131,13 @@ class RobustLayer:
             self._failed = ""
         else:
             self.recovery.new_plan(remaining)
-        self._planned_version = self.memory.version if self.memory is not None else -1
+        self._planned_count = self.memory.occupied_count if self.memory is not None else 0
 
     def replan_failed(self, t: float) -> None:
-        """The shell could not plan around what the robot saw (no path): keep the current plan."""
+        """The shell could not plan around what the robot saw (no path): keep the current plan,
+        and ask again only after ``recovery.replan_period`` (the memory may clear meanwhile)."""
         self._last_request_t = t
+        self._retry_after = t + self.rcfg.replan_period
 
     # ------------------------------------------------------------------ per period
     def step(self, scan: Scan, pose: Pose2D, t: float, nominal: VelocityCommand, previous: VelocityCommand,
@@ -225,9 +231,11 @@ class RobustLayer:
         if mem is None or self._path.shape[0] == 0:
             return ""
         since = t - self._last_request_t
+        if t < self._retry_after:
+            return ""
         if since >= BLOCKED_REPLAN_INTERVAL and self.path_blocked(pose):
             return "blocked"
-        if mem.version != self._planned_version and since >= self.rcfg.replan_period:
+        if since >= self.rcfg.replan_period and abs(mem.occupied_count - self._planned_count) >= MEMORY_REPLAN_CELLS:
             return "memory"
         return ""
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any, Optional, Protocol, Union
+from typing import Optional, Protocol, Union
 
 import numpy as np
 
@@ -32,6 +32,11 @@ from agv_runtime.planning.hybrid import FAILED, GOAL_REACHED, RECOVERING, Hybrid
 from agv_runtime.planning.obstacle_memory import ObstacleMemory
 from agv_runtime.planning.robust import NO_PERCEPTION, Perception
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
+
+
+# A replan starts where the robot is, which after squeezing past an obstacle may be a few cm
+# inside the C-space of the map cells; it then starts from the nearest free cell this near (m).
+REPLAN_START_TOLERANCE = 0.15
 
 
 # ----------------------------------------------------------------------------- commands
@@ -106,7 +111,8 @@ class PlanJob:
     start_xy: tuple[float, float]
     goal_xy: tuple[float, float]
     obstacles_xy: Optional[np.ndarray] = None
-    reason: str = "goal"  # "goal", or the replan reason ("stall", "blocked")
+    reason: str = "goal"  # "goal", or the replan reason ("stall", "blocked", "memory", "recovery")
+    start_tolerance: float = 0.0  # m: a replan may start from the nearest free cell this near
 
 
 @dataclass(frozen=True, eq=False)
@@ -145,7 +151,10 @@ class PeriodPlanner(Protocol):
     """The per-period planner the core drives: the hybrid planner, or a baseline in the benchmark.
 
     Plans are handed over between ticks (:meth:`install_plan`, ``is_replan`` False for a new
-    goal's plan); :meth:`step` runs once per tick and may ask for a replan in its diagnostics."""
+    goal's plan); :meth:`step` runs once per tick and may ask for a replan in its diagnostics.
+    ``memory``: the obstacle memory it keeps (None when it keeps none)."""
+
+    memory: Optional[ObstacleMemory]
 
     def install_plan(self, plan: GlobalPlan, is_replan: Optional[bool] = None) -> int: ...
 
@@ -161,30 +170,23 @@ class RuntimeCore:
     """Deterministic per-tick logic shared by the live runtime, the simulator and replay.
 
     The parts come in through the constructor (each built from ``cfg`` when not given): the
-    ``global_planner`` (safe A*), the per-period ``planner`` (:class:`PeriodPlanner`), the pose
-    ``estimator`` (:class:`~agv_runtime.localization.interface.PoseEstimator`) and, in the robust
-    profile, the obstacle ``memory``. ``planner_factory(cfg, grid, global_planner, memory)``
-    builds the planner when it needs the core's own parts (the benchmark's baselines).
+    ``global_planner`` (safe A*), the per-period ``planner`` (:class:`PeriodPlanner`; the hybrid
+    planner owns the obstacle memory in the robust profile, :attr:`memory`) and the pose
+    ``estimator`` (:class:`~agv_runtime.localization.interface.PoseEstimator`).
 
     Not thread-safe except :meth:`compute_plan`, which only reads the immutable risk map and
     may run in a worker thread while ticks go on.
     """
 
     def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None, *,
-                 planner: Optional[PeriodPlanner] = None, estimator: Optional[PoseEstimator] = None,
-                 memory: Optional[ObstacleMemory] = None, planner_factory: Any = None):
+                 planner: Optional[PeriodPlanner] = None, estimator: Optional[PoseEstimator] = None):
         self.cfg = cfg
         self.grid = grid
         robust = cfg.planner.profile == "robust"
         self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_,
                                                               thin_keys=robust)
-        if memory is None and robust:
-            memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
-        self.memory = memory
-        if planner is None:
-            planner = (planner_factory(cfg, grid, self.global_planner, memory) if planner_factory is not None
-                       else HybridPlanner(grid, cfg, self.global_planner, memory))
-        self.planner: PeriodPlanner = planner
+        self.planner: PeriodPlanner = planner if planner is not None else HybridPlanner(grid, cfg, self.global_planner)
+        self.memory: Optional[ObstacleMemory] = self.planner.memory
         self.estimator: PoseEstimator = estimator if estimator is not None else make_pose_estimator(cfg, grid)
         self.safety = SafetySupervisor(cfg.safety)
         self.scan_period = 1.0 / cfg.lidar.frequency
@@ -208,7 +210,8 @@ class RuntimeCore:
     def compute_plan(self, job: PlanJob) -> PlanOutcome:
         """Run safe A* + key points for ``job``; thread-safe, pure. Never raises PlanningError."""
         try:
-            plan = self.global_planner.plan(job.start_xy, job.goal_xy, extra_obstacles_xy=job.obstacles_xy)
+            plan = self.global_planner.plan(job.start_xy, job.goal_xy, extra_obstacles_xy=job.obstacles_xy,
+                                            start_tolerance=job.start_tolerance)
         except PlanningError as exc:
             return PlanOutcome(job.job_id, None, str(exc), type(exc).__name__)
         return PlanOutcome(job.job_id, plan)
@@ -290,8 +293,6 @@ class RuntimeCore:
             self._last_scan_seq = inp.scan_seq
         estimate = self.estimator.estimate() if self._reset_pending is None else None
         perception = NO_PERCEPTION
-        if new_scan and estimate is not None and self.memory is not None:
-            self.memory.update(inp.scan, estimate.pose, perception.moving_beams)
 
         plan_job: Optional[PlanJob] = None
         if self._goal_pending is not None and estimate is not None:
@@ -309,7 +310,8 @@ class RuntimeCore:
             diagnostics = result.diagnostics
             req = diagnostics.replan_request
             if req is not None and plan_job is None and self._open_job is None:
-                plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan")
+                plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan",
+                                         REPLAN_START_TOLERANCE)
             status = diagnostics.status
             if status == GOAL_REACHED and self._mode in ("driving", "recovering"):
                 self._mode = "arrived"
@@ -367,10 +369,10 @@ class RuntimeCore:
         )
 
     # ------------------------------------------------------------------ helpers
-    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str) -> PlanJob:
+    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str, start_tolerance: float = 0.0) -> PlanJob:
         self._next_job += 1
         job = PlanJob(self._next_job, (float(start_xy[0]), float(start_xy[1])),
-                      (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason)
+                      (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason, start_tolerance)
         self._open_job = job
         return job
 

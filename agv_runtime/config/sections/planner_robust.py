@@ -33,7 +33,7 @@ class MemoryConfig:
         0.08, ge=0.0, doc="rays stop clearing this far (m) short of their return (grazing rays do not erode edges)"
     )
     map_tolerance: float = spec(
-        0.08, ge=0.0, doc="a return within this distance (m) of a map obstacle is the map's and is not remembered"
+        0.15, ge=0.0, doc="a return within this distance (m) of a map obstacle is the map's and is not remembered"
     )
     local_radius: float = spec(3.5, gt=0.0, doc="memory cells within this radius (m) feed the local planner")
 
@@ -109,7 +109,9 @@ class RecoveryConfig:
     yield_time: float = spec(
         20.0, ge=0.0, doc="waiting for moving people does not count as a stall for up to this long (s) in a row"
     )
-    replan_period: float = spec(2.0, gt=0.0, doc="replan on the memory at most this often (s) when it changed")
+    replan_period: float = spec(
+        5.0, gt=0.0, doc="replan on the memory at most this often (s) when it changed (a blocked path: at once)"
+    )
     block_radius: float = spec(0.4, gt=0.0, doc="radius (m) of the passage marked blocked ahead of a stalled robot")
     block_time: float = spec(40.0, gt=0.0, doc="a passage marked blocked stays so for this long (s)")
     rotate_angle: float = spec(6.283185307179586, gt=0.0, doc="rotate in place this far (rad) to see around")

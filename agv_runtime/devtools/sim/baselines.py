@@ -131,6 +131,7 @@ class _PlanFollower:
     never raises a ReplanRequest."""
 
     name = "baseline"
+    memory = None  # baselines keep no obstacle memory
 
     def __init__(self, cfg):
         self.cfg = cfg
