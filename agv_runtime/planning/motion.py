@@ -41,10 +41,14 @@ from agv_runtime.config.sections.planner_robust import MotionConfig
 from agv_runtime.types import Pose2D, VelocityCommand
 
 _EPS_KAPPA = 1e-6
+# Speed (m/s) always allowed where the contact test passes, however tight the spot.
+CREEP_SPEED = 0.05
+# The speed limit looks this far (m) past the stretch the robot cannot avoid driving.
+NEAR_EXTRA = 0.3
 
 
 @njit(nogil=True, cache=True)
-def _static_checks(px, py, reaches, kappas, directions, lengths, cap):
+def _static_checks(px, py, reaches, kappas, directions, lengths, cap, lengths_near):
     """Per candidate k, for the robot disk on the arc of curvature ``kappas[k]`` (forward when
     ``directions[k]`` > 0, backward otherwise), robot-frame points (px, py):
 
@@ -52,13 +56,15 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap):
       never within one turn); a point nearer than that already only counts when the disk comes
       5 mm closer to it than now (a robot in a tight spot can always leave it);
     * the smallest distance (m) from the centre's path over ``lengths[k]`` to a point, capped at
-      ``cap`` (only closeness below the cap is scored).
+      ``cap`` (only closeness below the cap is scored), and the same over ``lengths_near[k]``
+      (<= lengths[k]: the stretch the robot drives before it can change its speed).
 
     Exact circle-arc geometry; points that cannot matter are rejected before any trigonometry."""
     c = kappas.shape[0]
     n = px.shape[0]
     contact = np.empty(c, dtype=np.float64)
     clear = np.empty(c, dtype=np.float64)
+    clear_near = np.empty(c, dtype=np.float64)
     d_now = np.empty(n, dtype=np.float64)
     for p in range(n):
         d_now[p] = math.sqrt(px[p] * px[p] + py[p] * py[p])
@@ -76,8 +82,13 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap):
         span = length * kk
         ex = r * math.sin(span) if not straight else length
         ey = r * (1.0 - math.cos(span)) if not straight else 0.0
+        near_len = lengths_near[k]
+        span_n = near_len * kk
+        nx_ = r * math.sin(span_n) if not straight else near_len
+        ny_ = r * (1.0 - math.cos(span_n)) if not straight else 0.0
         best_s = math.inf
         best_d2 = cap * cap
+        best_n2 = cap * cap
         for p in range(n):
             dn = d_now[p]
             if dn > lim:
@@ -104,6 +115,15 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap):
                         d2 = y * y
                     if d2 < best_d2:
                         best_d2 = d2
+                if ay * ay < best_n2:
+                    if x <= 0.0:
+                        d2 = x * x + y * y
+                    elif x >= near_len:
+                        d2 = (x - near_len) ** 2 + y * y
+                    else:
+                        d2 = y * y
+                    if d2 < best_n2:
+                        best_n2 = d2
                 continue
             cy = y - r
             rho = math.sqrt(x * x + cy * cy)
@@ -124,17 +144,25 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap):
                     best_s = s
             elif rho <= 1e-12 and r < d:
                 best_s = 0.0
-            if band * band < best_d2:
+            if band * band < best_d2 or band * band < best_n2:
                 ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
+                start2 = x * x + y * y
                 if ang <= span:
                     d2 = band * band
                 else:
-                    d2 = min(x * x + y * y, (x - ex) ** 2 + (y - ey) ** 2)
+                    d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
                 if d2 < best_d2:
                     best_d2 = d2
+                if ang <= span_n:
+                    d2 = band * band
+                else:
+                    d2 = min(start2, (x - nx_) ** 2 + (y - ny_) ** 2)
+                if d2 < best_n2:
+                    best_n2 = d2
         contact[k] = best_s
         clear[k] = math.sqrt(best_d2)
-    return contact, clear
+        clear_near[k] = math.sqrt(best_n2)
+    return contact, clear, clear_near
 
 
 def speed_profile(u0: float, u1: float, acc: float, dec: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -318,19 +346,30 @@ class MotionSelector:
         horizon_s = s_t[:, -1]
         contact = np.full(n, math.inf)
         clear = np.full(n, math.inf)
+        clear_near = np.full(n, math.inf)
         if px.size:
-            # Standing candidates brake along the current arc (margin of the current speed).
-            reaches = self.radius + np.where(moving, self.margin(u_target), self.margin(abs(v0)))
+            # Contact: the disk plus the standstill margin. Standing candidates brake along the
+            # current arc. The stretch driven before the speed can change (reaction, braking)
+            # must leave the margin of the candidate's own speed (see speed_limit below).
+            reaches = np.full(n, self.radius + cfg.margin_min)
             lengths = np.where(moving, horizon_s, u0 * u0 / (2.0 * cfg.brake_decel))
+            near = np.minimum(lengths, need + NEAR_EXTRA)
             active = moving | (u0 > 0.0)
             if active.any():
-                cs, cl = _static_checks(px, py, np.ascontiguousarray(reaches[active]), np.ascontiguousarray(kappa[active]),
-                                        np.ascontiguousarray(direction[active]), np.ascontiguousarray(lengths[active]),
-                                        self.radius + cfg.clearance_soft)
+                cs, cl, cn = _static_checks(px, py, reaches[active], np.ascontiguousarray(kappa[active]),
+                                            np.ascontiguousarray(direction[active]), np.ascontiguousarray(lengths[active]),
+                                            self.radius + cfg.clearance_soft, np.ascontiguousarray(near[active]))
                 contact[active] = cs
                 clear[active] = cl - self.radius
-            clear[~active] = float(np.sqrt(px * px + py * py).min()) - self.radius
-        static_ok = contact >= need
+                clear_near[active] = cn - self.radius
+            now = float(np.sqrt(px * px + py * py).min()) - self.radius
+            clear[~active] = now
+            clear_near[~active] = now
+        # The margin grows with speed: v may be at most (clearance - margin_min) / margin_per_speed
+        # where the robot is about to drive, but a creep is always allowed (a robot in a tight
+        # spot must be able to leave it; the contact test still keeps it off the obstacles).
+        limit = np.maximum(CREEP_SPEED, (clear_near - cfg.margin_min) / max(cfg.margin_per_speed, 1e-9))
+        static_ok = (contact >= need) & (u_target <= limit + 1e-9)
         # Where the robot would have to brake: progress is scored up to there.
         free_s = np.maximum(contact - u_target * u_target / (2.0 * cfg.brake_decel), 0.0)
         s_eff = np.minimum(s_t, free_s[:, None])
@@ -390,7 +429,9 @@ class MotionSelector:
             head = np.abs((bearing - eth + math.pi) % (2.0 * math.pi) - math.pi) / math.pi
         # Mean distance of the rollout to the path (points of the path within reach).
         d_path = _mean_path_distance(path, xs, ys) / 0.5
-        clear_pen = np.clip(cfg.clearance_soft - np.minimum(clear, cfg.clearance_soft), 0.0, None) / cfg.clearance_soft
+        # Closeness costs more the faster the motion: at creep speed a narrow passage is fine.
+        soft = cfg.margin_min + (cfg.clearance_soft - cfg.margin_min) * np.clip(u_target / self.v_max, 0.0, 1.0)
+        clear_pen = np.clip(soft - clear, 0.0, None) / cfg.clearance_soft
         speed = 1.0 - np.clip(u_target * np.where(reverse, 0.0, 1.0), 0.0, self.v_max) / self.v_max
         if final:
             speed = np.zeros(n)

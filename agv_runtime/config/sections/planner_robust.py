@@ -71,8 +71,10 @@ class MotionConfig:
     w_carrot: float = spec(1.0, ge=0.0, doc="weight: distance of the rollout's end to the carrot")
     w_path: float = spec(0.6, ge=0.0, doc="weight: mean distance of the rollout to the path")
     w_heading: float = spec(0.3, ge=0.0, doc="weight: heading at the end against the bearing to the carrot")
-    w_clearance: float = spec(0.4, ge=0.0, doc="weight: static clearance below clearance_soft")
-    clearance_soft: float = spec(0.3, gt=0.0, doc="clearance (m) below which a motion is penalised")
+    w_clearance: float = spec(0.4, ge=0.0, doc="weight: static clearance below the soft clearance of the motion's speed")
+    clearance_soft: float = spec(
+        0.3, gt=0.0, doc="clearance (m) below which a motion at v_max is penalised (margin_min at standstill, linear between)"
+    )
     w_speed: float = spec(0.2, ge=0.0, doc="weight: slower than robot.v_max")
     w_people: float = spec(2.0, ge=0.0, doc="weight: predicted closeness to people within the horizon")
     w_nominal: float = spec(0.2, ge=0.0, doc="weight: distance to the paper's command (eq. 16-17)")

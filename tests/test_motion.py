@@ -1,0 +1,141 @@
+"""The candidate-motion layer: exact arc checks, speed-dependent margins, people, escapes."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from agv_runtime.config import load_config
+from agv_runtime.planning.motion import MotionInputs, MotionSelector, _static_checks, arc_poses, speed_profile
+from agv_runtime.types import STOP, Pose2D, VelocityCommand
+
+CFG = load_config(None)
+R = 0.25
+
+
+def selector(**over) -> MotionSelector:
+    import dataclasses
+
+    mc = dataclasses.replace(CFG.planner.motion, **over)
+    r = CFG.robot
+    return MotionSelector(mc, R, r.v_max, r.omega_max, r.acc_max, r.alpha_max)
+
+
+def straight_path(x0=0.0, x1=8.0, y=0.0):
+    n = int(round((x1 - x0) / 0.05)) + 1
+    return np.stack([np.linspace(x0, x1, n), np.full(n, y)], axis=1)
+
+
+def wall(x0, x1, y, step=0.01):
+    xs = np.arange(x0, x1 + 1e-9, step)
+    return np.stack([xs, np.full(xs.size, y)], axis=1)
+
+
+def test_static_checks_match_a_dense_rollout():
+    rng = np.random.default_rng(3)
+    for _ in range(200):
+        pts = rng.uniform(-3.0, 3.0, (40, 2))
+        kappa = 0.0 if rng.random() < 0.2 else rng.uniform(-2.0, 2.0)
+        direction = rng.choice([1.0, -1.0])
+        reach, length = rng.uniform(0.2, 0.5), rng.uniform(0.1, 2.0)
+        contact, clear, near = _static_checks(pts[:, 0].copy(), pts[:, 1].copy(), np.array([reach]),
+                                              np.array([kappa]), np.array([direction]), np.array([length]), 10.0,
+                                              np.array([0.5 * length]))
+        s = np.linspace(0.0, 8.0, 16001)
+        x, y, _ = arc_poses(0.0, 0.0, 0.0, np.array([kappa]), direction * s[None, :])
+        d = np.hypot(x[0][:, None] - pts[:, 0], y[0][:, None] - pts[:, 1])
+        near_now = np.hypot(pts[:, 0], pts[:, 1])
+        eff = np.minimum(reach, np.maximum(near_now - 0.005, 0.0))
+        inside = (d < eff[None, :]).any(axis=1)
+        expect = s[np.argmax(inside)] if inside.any() else math.inf
+        if kappa != 0.0 and expect > 2.0 * math.pi / abs(kappa):
+            expect = math.inf  # one turn at most
+        if math.isinf(expect):
+            assert contact[0] > 7.99
+        else:
+            assert contact[0] == pytest.approx(expect, abs=2e-3)
+        assert clear[0] == pytest.approx(d[s <= length].min(), abs=2e-3)
+        assert near[0] == pytest.approx(d[s <= 0.5 * length].min(), abs=2e-3)
+
+
+def test_speed_profile_ramps_and_holds():
+    u, s = speed_profile(0.0, 0.5, 1.0, 2.0, np.array([0.25, 0.5, 1.0]))
+    assert u.tolist() == pytest.approx([0.25, 0.5, 0.5])
+    assert s.tolist() == pytest.approx([0.03125, 0.125, 0.375])
+    u, s = speed_profile(0.5, 0.0, 1.0, 2.0, np.array([0.1, 1.0]))
+    assert u.tolist() == pytest.approx([0.3, 0.0]) and s[-1] == pytest.approx(0.0625)
+
+
+def test_open_floor_drives_the_path_at_full_speed():
+    sel = selector()
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, np.zeros((0, 2)), np.zeros((0, 5)), straight_path(),
+                       2.5, VelocityCommand(0.5, 0.0))
+    ch = sel.select(inp)
+    assert ch.command.v == pytest.approx(0.5) and abs(ch.command.omega) < 1e-9
+    assert ch.admissible == ch.candidates
+
+
+def test_a_wall_ahead_stops_the_robot_before_it():
+    sel = selector()
+    pts = np.stack([np.full(201, 1.0), np.linspace(-1.0, 1.0, 201)], axis=1)  # wall across x = 1 m
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, pts, np.zeros((0, 5)), straight_path(), 2.5,
+                       VelocityCommand(0.5, 0.0))
+    ch = sel.select(inp)
+    # At 0.5 m/s the disk (margin 0.12 m) needs 0.075 + 0.125 m to stop: only slower motions or a
+    # stop fit in front of the wall, 1 - 0.25 - margin away.
+    assert ch.kind != "escape"
+    free_needed = ch.command.v * CFG.planner.motion.reaction_time + ch.command.v ** 2 / 2.0
+    assert ch.static_free >= free_needed
+
+
+def test_a_gap_of_two_radii_plus_a_tenth_is_driven_slowly():
+    # Walls at y = +-(R + 0.05): the disk's centre has 5 cm each side.
+    pts = np.concatenate([wall(0.3, 3.0, R + 0.05), wall(0.3, 3.0, -(R + 0.05))])
+    sel = selector()
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, pts, np.zeros((0, 5)), straight_path(), 2.0,
+                       VelocityCommand(0.5, 0.0))
+    ch = sel.select(inp)
+    mc = CFG.planner.motion
+    assert ch.kind in ("candidate", "nominal") and ch.command.v > 0.0
+    # Slow enough that the speed-dependent margin still fits the 5 cm.
+    assert mc.margin_min + mc.margin_per_speed * ch.command.v <= 0.05 + 1e-9
+    assert abs(ch.command.omega) < 0.2
+
+
+def test_the_robot_never_waits_where_a_person_will_walk_into_it():
+    # Someone walks straight at the robot at 1 m/s from 2 m; the corridor behind is free.
+    sel = selector()
+    people = np.array([[2.0, 0.0, -1.0, 0.0, 0.25]])
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, np.zeros((0, 2)), people, straight_path(), 2.5,
+                       VelocityCommand(0.5, 0.0))
+    ch = sel.select(inp)
+    stop = sel.evaluate(inp, STOP)
+    assert stop.admissible == 0 and stop.people_ttc <= CFG.planner.motion.people_hard_time
+    assert ch.command.v <= 0.0 or abs(ch.command.omega) > 0.0  # it moves out of the way, never stands
+    assert ch.people_ttc > stop.people_ttc
+
+
+def test_the_robot_waits_before_a_crossing_line():
+    # A person crosses the path 1 m ahead, left to right, at 0.8 m/s: at 0.5 m/s the robot would
+    # reach the crossing just as they do.
+    sel = selector()
+    people = np.array([[1.0, 1.2, 0.0, -0.8, 0.25]])
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.3, 0.0, np.zeros((0, 2)), people, straight_path(), 2.5,
+                       VelocityCommand(0.5, 0.0))
+    go = sel.evaluate(inp, VelocityCommand(0.5, 0.0))
+    assert go.admissible == 0 and go.people_ttc < 2.0
+    ch = sel.select(inp)
+    assert ch.command.v < 0.3 and ch.kind != "escape"  # it slows down before the crossing line
+    assert ch.people_ttc > CFG.planner.motion.people_hard_time
+
+
+def test_same_inputs_same_choice():
+    sel = selector()
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(-2.0, 4.0, (300, 2))
+    pts = pts[np.hypot(pts[:, 0], pts[:, 1]) > 0.5]
+    people = np.array([[3.0, 1.0, -0.5, -0.2, 0.25]])
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.1), 0.2, 0.1, pts, people, straight_path(), 2.0, VelocityCommand(0.3, 0.0))
+    assert sel.select(inp) == sel.select(inp)
