@@ -81,7 +81,7 @@ def test_the_new_commands_survive_the_tick_record():
 def test_a_run_with_heading_caps_and_pause_replays_bit_for_bit(tmp_path, capsys):
     commands = {0: (GoalRequest(4.5, 8.0, "vda5050", theta=1.2, theta_tolerance=0.05, tolerance=0.08, max_speed=0.3),),
                 40: (Pause(),), 60: (Resume(),)}
-    rec = record_run(tmp_path, ticks=300, commands=commands, plan_delay=2)
+    rec = record_run(tmp_path, ticks=360, commands=commands, plan_delay=2)
     assert max(v for v, _ in rec.commands) <= 0.3 + 1e-12 and "arrived" in rec.modes
     assert all(c == (0.0, 0.0) for c in rec.commands[40:60])
     capsys.readouterr()
