@@ -45,6 +45,8 @@ _EPS_KAPPA = 1e-6
 CREEP_SPEED = 0.05
 # The speed limit looks this far (m) past the stretch the robot cannot avoid driving.
 NEAR_EXTRA = 0.3
+# A carrot pulled in to stay in sight is never nearer than this along the path (m).
+MIN_CARROT = 0.3
 
 
 @njit(nogil=True, cache=True)
@@ -165,6 +167,296 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap, lengths_ne
     return contact, clear, clear_near
 
 
+@njit(nogil=True, cache=True)
+def _visible_index(px, py, sx, sy, last, reach):
+    """The farthest path point ``q <= last`` (robot frame ``sx, sy``) the disk of ``reach`` can
+    drive to in a straight line without touching a point (``px, py`` sorted by distance; a point
+    already nearer than ``reach`` only blocks when the line comes closer to it); 0 if none."""
+    n = px.shape[0]
+    for q in range(last, 0, -1):
+        L = math.sqrt(sx[q] * sx[q] + sy[q] * sy[q])
+        if L < 1e-9:
+            return q
+        ux = sx[q] / L
+        uy = sy[q] / L
+        clear = True
+        for p in range(n):
+            dn = math.sqrt(px[p] * px[p] + py[p] * py[p])
+            if dn > L + reach:
+                break
+            d = min(reach, max(dn - 0.005, 0.0))
+            t = px[p] * ux + py[p] * uy
+            if t < 0.0:
+                t = 0.0
+            elif t > L:
+                t = L
+            ex = px[p] - t * ux
+            ey = py[p] - t * uy
+            if ex * ex + ey * ey < d * d:
+                clear = False
+                break
+        if clear:
+            return q
+    return 0
+
+
+@njit(nogil=True, cache=True)
+def _speed_at(u0, u1, acc, dec, t):
+    """(speed, distance) at time t of a ramp from u0 to u1 (>= 0) at acc / dec, then constant."""
+    rate = acc if u1 >= u0 else dec
+    tr = abs(u1 - u0) / rate
+    sign = 1.0 if u1 >= u0 else -1.0
+    if t >= tr:
+        return u1, u0 * tr + 0.5 * sign * rate * tr * tr + u1 * (t - tr)
+    return u0 + sign * rate * t, u0 * t + 0.5 * sign * rate * t * t
+
+
+@njit(nogil=True, cache=True)
+def _arc_at(kappa, s):
+    """Robot-frame pose (x, y, heading) after signed arc length s on curvature kappa."""
+    th = kappa * s
+    if abs(kappa) < _EPS_KAPPA:
+        return s, 0.5 * kappa * s * s, th
+    return math.sin(th) / kappa, (1.0 - math.cos(th)) / kappa, th
+
+
+@njit(nogil=True, cache=True)
+def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, times, prm, path_x, path_y,
+                     carrot_x, carrot_y, final, ppl, weights, nom_v, nom_w):
+    """Everything :meth:`MotionSelector._evaluate` computes, per candidate, in one pass.
+
+    Robot frame throughout (the robot at the origin, heading +x). ``px, py``: static points sorted
+    by distance from the robot. Candidate a moves on the arc ``kappas[a]`` (forward when
+    ``directions[a]`` > 0) at ``cand_v[a]``, turning at ``cand_w[a]`` in place when it does not
+    move; candidates are sorted by arc: ``groups`` holds the first candidate of every arc and a
+    final sentinel, so each point's geometry is worked out once per arc, not once per speed.
+    ``prm``: [radius, margin_min, margin_per_speed, acc, dec, alpha, reaction_time,
+    clearance_soft, creep, near_extra, people_margin, people_growth, v_max, omega_max, horizon,
+    carrot_distance, contact_margin, stop_margin]. ``ppl`` (J, 5): people [x, y, vx, vy, r]. ``weights``: [carrot, path,
+    heading, clearance, speed, people, nominal (already scaled), reverse].
+    Returns (static_ok, static_t, contact, people_ttc, cost)."""
+    radius, m0, mk, acc, dec, alpha, react, soft_max, creep, near_extra = (
+        prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9])
+    p_margin, p_growth, v_max, w_max, horizon, carrot_d = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15]
+    c = cand_v.shape[0]
+    k = times.shape[0]
+    n = px.shape[0]
+    jn = ppl.shape[0]
+    m = path_x.shape[0]
+    d_now = np.empty(n, dtype=np.float64)
+    for p in range(n):
+        d_now[p] = math.sqrt(px[p] * px[p] + py[p] * py[p])
+    now_clear = (d_now[0] - radius) if n > 0 else math.inf
+    static_ok = np.empty(c, dtype=np.bool_)
+    static_t = np.empty(c, dtype=np.float64)
+    contact = np.empty(c, dtype=np.float64)
+    people_ttc = np.empty(c, dtype=np.float64)
+    cost = np.empty(c, dtype=np.float64)
+    reach0 = radius + prm[16]
+    cap = radius + soft_max
+    cap2 = cap * cap
+    step = max(1, k // 6)
+    # Per-candidate speed profile quantities.
+    u0s = np.empty(c)
+    needs = np.empty(c)
+    lengths = np.empty(c)
+    nears = np.empty(c)
+    best_d2 = np.full(c, cap2)
+    best_n2 = np.full(c, cap2)
+    clear = np.empty(c)
+    clear_near = np.empty(c)
+    for a in range(c):
+        u1 = abs(cand_v[a])
+        u0 = abs(v0) if directions[a] * v0 > 0.0 else 0.0
+        u0s[a] = u0
+        u_r, s_r = _speed_at(u0, u1, acc, dec, react)
+        needs[a] = s_r + u_r * u_r / (2.0 * dec) + (prm[17] if cand_v[a] != 0.0 else 0.0)
+        _, s_h = _speed_at(u0, u1, acc, dec, times[k - 1])
+        lengths[a] = s_h if cand_v[a] != 0.0 else u0 * u0 / (2.0 * dec)
+        nears[a] = min(lengths[a], needs[a] + near_extra)
+    ng = groups.shape[0] - 1
+    for g in range(ng):
+        g0 = groups[g]
+        g1 = groups[g + 1]
+        kk = kappas[g0]
+        fwd = directions[g0] > 0.0
+        flip = kk < 0.0
+        if flip:
+            kk = -kk
+        straight = kk < _EPS_KAPPA
+        r = 1.0 / kk if not straight else 0.0
+        maxlen = 0.0
+        active = False
+        for a in range(g0, g1):
+            if cand_v[a] != 0.0 or u0s[a] > 0.0:
+                active = True
+                if lengths[a] > maxlen:
+                    maxlen = lengths[a]
+        best_s = math.inf
+        if active and n > 0:
+            lim = maxlen + cap
+            for p in range(n):
+                dn = d_now[p]
+                if dn > lim:
+                    break
+                x = px[p] if fwd else -px[p]
+                y = -py[p] if flip else py[p]
+                d = min(reach0, max(dn - 0.005, 0.0))
+                start2 = x * x + y * y
+                if straight:
+                    ay = abs(y)
+                    if ay < d:
+                        half = math.sqrt(d * d - y * y)
+                        if x + half > 0.0:
+                            sc = x - half
+                            if sc < 0.0:
+                                sc = 0.0
+                            if sc < best_s:
+                                best_s = sc
+                    if ay < cap:
+                        y2 = y * y
+                        for a in range(g0, g1):
+                            ln = lengths[a]
+                            d2 = start2 if x <= 0.0 else ((x - ln) ** 2 + y2 if x >= ln else y2)
+                            if d2 < best_d2[a]:
+                                best_d2[a] = d2
+                            ln = nears[a]
+                            d2 = start2 if x <= 0.0 else ((x - ln) ** 2 + y2 if x >= ln else y2)
+                            if d2 < best_n2[a]:
+                                best_n2[a] = d2
+                    continue
+                cy = y - r
+                rho = math.sqrt(x * x + cy * cy)
+                band = abs(rho - r)
+                if band < d and rho > 1e-12:
+                    q = (r * r + rho * rho - d * d) / (2.0 * r * rho)
+                    if q <= -1.0:
+                        sc = 0.0
+                    elif q < 1.0:
+                        beta = math.acos(q)
+                        phi = math.atan2(cy, x)
+                        a0 = (phi - beta + 0.5 * math.pi) % (2.0 * math.pi)
+                        a1 = (phi + beta + 0.5 * math.pi) % (2.0 * math.pi)
+                        sc = 0.0 if a0 > a1 else r * a0
+                    else:
+                        sc = math.inf
+                    if sc < best_s:
+                        best_s = sc
+                elif rho <= 1e-12 and r < d:
+                    best_s = 0.0
+                if band < cap:
+                    ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
+                    b2 = band * band
+                    for a in range(g0, g1):
+                        span = lengths[a] * kk
+                        if ang <= span:
+                            d2 = b2
+                        else:
+                            ex = r * math.sin(span)
+                            ey = r * (1.0 - math.cos(span))
+                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                        if d2 < best_d2[a]:
+                            best_d2[a] = d2
+                        span = nears[a] * kk
+                        if ang <= span:
+                            d2 = b2
+                        else:
+                            ex = r * math.sin(span)
+                            ey = r * (1.0 - math.cos(span))
+                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                        if d2 < best_n2[a]:
+                            best_n2[a] = d2
+        for a in range(g0, g1):
+            contact[a] = best_s
+            if cand_v[a] != 0.0 or u0s[a] > 0.0:
+                clear[a] = math.sqrt(best_d2[a]) - radius
+                clear_near[a] = math.sqrt(best_n2[a]) - radius
+            else:
+                clear[a] = now_clear
+                clear_near[a] = now_clear
+    for a in range(c):
+        v = cand_v[a]
+        w = cand_w[a]
+        moving = v != 0.0
+        reverse = v < 0.0
+        kappa = kappas[a]
+        direction = directions[a]
+        u1 = abs(v)
+        u0 = u0s[a]
+        best_s = contact[a]
+        limit = max(creep, (clear_near[a] - m0) / max(mk, 1e-9))
+        static_ok[a] = best_s >= needs[a] and u1 <= limit + 1e-9
+        static_t[a] = best_s / max(u1, 1e-3) if best_s < math.inf else math.inf
+        free_s = max(best_s - u1 * u1 / (2.0 * dec), 0.0)
+        # ---- rollout: poses (braked at free_s for the path terms), people on the unbraked one
+        ttc = math.inf
+        ppl_cost = 0.0
+        path_sum = 0.0
+        path_cnt = 0
+        best_c2 = math.inf
+        ex_ = 0.0
+        ey_ = 0.0
+        eth = 0.0
+        for b in range(k):
+            t = times[b]
+            _, s_t = _speed_at(u0, u1, acc, dec, t)
+            s_e = min(s_t, free_s)
+            x, y, th = _arc_at(kappa, direction * s_e)
+            if not moving and w != 0.0:
+                _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
+                th = th + (turned if w > 0.0 else -turned)
+            if final:
+                dc = (x - carrot_x) ** 2 + (y - carrot_y) ** 2
+                if dc < best_c2:
+                    best_c2 = dc
+            if (b + 1) % step == 0 and m > 0:
+                bd = math.inf
+                for q in range(m):
+                    dq = (x - path_x[q]) ** 2 + (y - path_y[q]) ** 2
+                    if dq < bd:
+                        bd = dq
+                path_sum += math.sqrt(bd)
+                path_cnt += 1
+            ex_, ey_, eth = x, y, th
+            if jn > 0:
+                rx, ry, _ = _arc_at(kappa, direction * s_t)
+                wt = math.exp(-t / max(horizon, 1e-6))
+                for j in range(jn):
+                    qx = ppl[j, 0] + ppl[j, 2] * t
+                    qy = ppl[j, 1] + ppl[j, 3] * t
+                    gap = math.sqrt((rx - qx) ** 2 + (ry - qy) ** 2) - radius - ppl[j, 4] - p_growth * t
+                    if gap < p_margin and t < ttc:
+                        ttc = t
+                    if gap < 1.0:
+                        ppl_cost += (1.0 - gap) * wt
+        people_ttc[a] = ttc
+        ppl_cost /= k
+        # ---- cost
+        L = max(carrot_d, 1e-3)
+        if final:
+            d_carrot = math.sqrt(best_c2) / L
+            head = 0.0
+        else:
+            d_carrot = math.sqrt((ex_ - carrot_x) ** 2 + (ey_ - carrot_y) ** 2) / L
+            bearing = math.atan2(carrot_y - ey_, carrot_x - ex_)
+            head = abs((bearing - eth + math.pi) % (2.0 * math.pi) - math.pi) / math.pi
+        d_path = min((path_sum / path_cnt) / 0.5, 2.0) if path_cnt > 0 else 0.0
+        soft = m0 + (soft_max - m0) * min(max(u1 / v_max, 0.0), 1.0)
+        clear_pen = max(soft - clear[a], 0.0) / soft_max
+        # Speed: the goal is no place to hurry; backwards is never "fast".
+        if final:
+            speed = 0.0
+        elif reverse:
+            speed = 1.0
+        else:
+            speed = 1.0 - min(u1, v_max) / v_max
+        nominal = abs(v - nom_v) / v_max + 0.3 * abs(w - nom_w) / w_max
+        cost[a] = (weights[0] * d_carrot + weights[1] * d_path + weights[2] * head + weights[3] * clear_pen
+                   + weights[4] * speed + weights[5] * ppl_cost + weights[6] * nominal
+                   + (weights[7] if reverse else 0.0))
+    return static_ok, static_t, contact, people_ttc, cost
+
+
 def speed_profile(u0: float, u1: float, acc: float, dec: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Speed (m/s) and distance (m) at times ``t`` (s) ramping from ``u0`` to ``u1`` (both >= 0)
     at ``acc`` (speeding up) or ``dec`` (slowing down), then constant. Shapes broadcast."""
@@ -258,19 +550,27 @@ class MotionSelector:
         self.alpha_max = float(alpha_max)
         k = max(1, int(round(cfg.horizon / cfg.dt)))
         self.times = cfg.dt * np.arange(1, k + 1, dtype=np.float64)
-        speeds = self.v_max * np.arange(1, cfg.speeds + 1, dtype=np.float64) / cfg.speeds
+        # The creep speed is always a sample: in a tight spot it is the only one allowed.
+        speeds = np.unique(np.concatenate([[min(CREEP_SPEED, self.v_max)],
+                                           self.v_max * np.arange(1, cfg.speeds + 1, dtype=np.float64) / cfg.speeds]))
+        kap, vel = [], []
+        for kappa in cfg.curvatures:
+            for v in speeds:
+                if abs(kappa) * v <= self.omega_max + 1e-9:
+                    kap.append(float(kappa))
+                    vel.append(float(v))
+        # Forward arcs (curvature, speed); then standing: stop and turns in place; then reverse.
+        self.fwd_kappa = np.array(kap)
+        self.fwd_v = np.array(vel)
         rates = np.linspace(-self.omega_max, self.omega_max, cfg.turn_rates)
-        vv, ww = np.meshgrid(speeds, rates, indexing="ij")
-        fwd_v, fwd_w = vv.ravel(), ww.ravel()
-        turn_w = rates[rates != 0.0]
-        v_list = [fwd_v, np.zeros(turn_w.size + 1)]
-        w_list = [fwd_w, np.concatenate([[0.0], turn_w])]
+        self.turn_w = np.concatenate([[0.0], rates[rates != 0.0]])
         if cfg.reverse_speed > 0.0:
-            rev_rates = np.linspace(-0.5 * self.omega_max, 0.5 * self.omega_max, 5)
-            v_list.append(np.full(rev_rates.size, -min(cfg.reverse_speed, self.v_max)))
-            w_list.append(rev_rates)
-        self.cand_v = np.concatenate(v_list)
-        self.cand_w = np.concatenate(w_list)
+            rv = min(cfg.reverse_speed, self.v_max)
+            self.rev_kappa = np.linspace(-0.5 * self.omega_max, 0.5 * self.omega_max, 5) / rv
+            self.rev_v = np.full(5, -rv)
+        else:
+            self.rev_kappa = np.zeros(0)
+            self.rev_v = np.zeros(0)
 
     def margin(self, speed: np.ndarray | float) -> np.ndarray | float:
         """Static clearance kept beyond the robot radius at ``speed`` (m/s)."""
@@ -281,17 +581,23 @@ class MotionSelector:
         cap = min(self.v_max, inp.v_cap)
         nom_v = float(np.clip(inp.nominal.v, 0.0, cap))
         nom_w = float(np.clip(inp.nominal.omega, -self.omega_max, self.omega_max))
-        cand_v = np.concatenate([[nom_v], np.where(self.cand_v > 0.0, np.minimum(self.cand_v, cap), self.cand_v)])
-        cand_w = np.concatenate([[nom_w], self.cand_w])
-        if not inp.allow_reverse:
-            keep = cand_v >= 0.0
-            cand_v, cand_w = cand_v[keep], cand_w[keep]
+        # In arc order (the kernel's groups): forward arcs, the paper's command, standing (stop
+        # and turns in place, braking on the current arc), reverse arcs.
+        fwd_v = np.minimum(self.fwd_v, cap)
+        parts_v = [fwd_v, [nom_v], np.zeros(self.turn_w.size)]
+        parts_w = [self.fwd_kappa * fwd_v, [nom_w], self.turn_w]
+        if inp.allow_reverse and self.rev_v.size:
+            parts_v.append(self.rev_v)
+            parts_w.append(self.rev_kappa * self.rev_v)
+        cand_v = np.concatenate(parts_v)
+        cand_w = np.concatenate(parts_w)
+        nominal = fwd_v.size
         ev = self._evaluate(inp, cand_v, cand_w, nom_v, nom_w)
         ok, cost = ev.ok, ev.cost
         n = cand_v.size
         if ok.any():
             idx = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
-            if idx == 0:
+            if idx == nominal:
                 kind = "nominal"
             elif cand_v[idx] < 0.0:
                 kind = "reverse"
@@ -320,125 +626,79 @@ class MotionSelector:
                   nom_w: float) -> "_Evaluation":
         cfg = self.cfg
         pose = inp.pose
-        n = cand_v.size
-        moving = cand_v != 0.0
-        reverse = cand_v < 0.0
-        # Curvature of the path; standing candidates keep the current arc while they brake.
-        v0 = float(inp.v0)
-        k0 = inp.omega0 / v0 if abs(v0) > 1e-3 else 0.0
-        kappa = np.where(moving, cand_w / np.where(moving, cand_v, 1.0), k0)
-        direction = np.where(reverse, -1.0, np.where(moving, 1.0, 1.0 if v0 >= 0.0 else -1.0))
-        u_target = np.abs(cand_v)
-        u0 = np.where(direction * v0 > 0.0, abs(v0), 0.0)
-
-        # Speed profile along the horizon.
-        t = self.times[None, :]
-        u_t, s_t = speed_profile(u0[:, None], u_target[:, None], self.acc_max, cfg.brake_decel, t)
-        # Braking need: keep the command for the reaction time, then brake.
-        u_r, s_r = speed_profile(u0, u_target, self.acc_max, cfg.brake_decel, np.full(n, cfg.reaction_time))
-        need = s_r + u_r * u_r / (2.0 * cfg.brake_decel)
-        # Static points in the robot frame.
         c, sn = math.cos(pose.theta), math.sin(pose.theta)
+
+        def to_robot(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            dx, dy = xy[:, 0] - pose.x, xy[:, 1] - pose.y
+            return c * dx + sn * dy, -sn * dx + c * dy
+
         pts = np.asarray(inp.points_xy, dtype=np.float64).reshape(-1, 2)
-        dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
-        px = np.ascontiguousarray(c * dx + sn * dy)
-        py = np.ascontiguousarray(-sn * dx + c * dy)
-        horizon_s = s_t[:, -1]
-        contact = np.full(n, math.inf)
-        clear = np.full(n, math.inf)
-        clear_near = np.full(n, math.inf)
-        if px.size:
-            # Contact: the disk plus the standstill margin. Standing candidates brake along the
-            # current arc. The stretch driven before the speed can change (reaction, braking)
-            # must leave the margin of the candidate's own speed (see speed_limit below).
-            reaches = np.full(n, self.radius + cfg.margin_min)
-            lengths = np.where(moving, horizon_s, u0 * u0 / (2.0 * cfg.brake_decel))
-            near = np.minimum(lengths, need + NEAR_EXTRA)
-            active = moving | (u0 > 0.0)
-            if active.any():
-                cs, cl, cn = _static_checks(px, py, reaches[active], np.ascontiguousarray(kappa[active]),
-                                            np.ascontiguousarray(direction[active]), np.ascontiguousarray(lengths[active]),
-                                            self.radius + cfg.clearance_soft, np.ascontiguousarray(near[active]))
-                contact[active] = cs
-                clear[active] = cl - self.radius
-                clear_near[active] = cn - self.radius
-            now = float(np.sqrt(px * px + py * py).min()) - self.radius
-            clear[~active] = now
-            clear_near[~active] = now
-        # The margin grows with speed: v may be at most (clearance - margin_min) / margin_per_speed
-        # where the robot is about to drive, but a creep is always allowed (a robot in a tight
-        # spot must be able to leave it; the contact test still keeps it off the obstacles).
-        limit = np.maximum(CREEP_SPEED, (clear_near - cfg.margin_min) / max(cfg.margin_per_speed, 1e-9))
-        static_ok = (contact >= need) & (u_target <= limit + 1e-9)
-        # Where the robot would have to brake: progress is scored up to there.
-        free_s = np.maximum(contact - u_target * u_target / (2.0 * cfg.brake_decel), 0.0)
-        s_eff = np.minimum(s_t, free_s[:, None])
-        signed = direction[:, None] * s_eff
-        xs, ys, ths = arc_poses(pose.x, pose.y, pose.theta, kappa[:, None], signed)
-        turn = ~moving & (cand_w != 0.0)
-        if turn.any():
-            # Turning in place: the heading follows the turn rate (ramped at alpha_max).
-            _, a_t = speed_profile(np.zeros(int(turn.sum()))[:, None], np.abs(cand_w[turn])[:, None], self.alpha_max,
-                                   self.alpha_max, t)
-            ths[turn] = pose.theta + np.sign(cand_w[turn])[:, None] * a_t + kappa[turn][:, None] * signed[turn]
-
-        # People.
-        ppl = np.asarray(inp.people, dtype=np.float64).reshape(-1, 5)
-        people_ttc = np.full(n, math.inf)
-        people_cost = np.zeros(n)
-        if ppl.shape[0]:
-            # Robot positions at the true (unbraked) rollout times.
-            rx, ry, _ = arc_poses(pose.x, pose.y, pose.theta, kappa[:, None], direction[:, None] * s_t)
-            tt = self.times
-            qx = ppl[:, 0][None, :] + ppl[:, 2][None, :] * tt[:, None]  # (K, J)
-            qy = ppl[:, 1][None, :] + ppl[:, 3][None, :] * tt[:, None]
-            rad = ppl[:, 4][None, :] + cfg.people_growth * tt[:, None]
-            gap = np.hypot(rx[:, :, None] - qx[None], ry[:, :, None] - qy[None]) - self.radius - rad[None]
-            hit_any = (gap < cfg.people_margin).any(axis=2)  # (C, K)
-            people_ttc = np.where(hit_any.any(axis=1), tt[np.argmax(hit_any, axis=1)], math.inf)
-            weight = np.exp(-tt / max(cfg.horizon, 1e-6))[None, :, None]
-            people_cost = (np.clip(1.0 - gap, 0.0, None) * weight).sum(axis=(1, 2)) / tt.size
-        ok = static_ok & (people_ttc > cfg.people_hard_time)
-        cost = self._cost(inp, xs, ys, ths, clear, u_target, reverse, cand_v, cand_w, nom_v, nom_w) \
-            + cfg.w_people * people_cost
-        static_t = np.where(np.isfinite(contact), contact / np.maximum(u_target, 1e-3), math.inf)
-        return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc)
-
-    # ------------------------------------------------------------------ cost
-    def _cost(self, inp, xs, ys, ths, clear, u_target, reverse, cand_v, cand_w, nom_v, nom_w) -> np.ndarray:
-        cfg = self.cfg
+        px, py = to_robot(pts)
+        order = np.argsort(px * px + py * py, kind="stable")
+        px, py = np.ascontiguousarray(px[order]), np.ascontiguousarray(py[order])
         path = np.asarray(inp.path_xy, dtype=np.float64).reshape(-1, 2)
-        n = xs.shape[0]
-        if path.shape[0] == 0:
-            return np.zeros(n)
-        seg = np.diff(path, axis=0)
-        seg_len = np.hypot(seg[:, 0], seg[:, 1]) if path.shape[0] > 1 else np.zeros(0)
-        cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-        carrot = _point_at(path, cum, inp.carrot_distance)
-        ex, ey, eth = xs[:, -1], ys[:, -1], ths[:, -1]
-        L = max(inp.carrot_distance, 1e-3)
-        final = inp.carrot_distance >= cum[-1]
-        if final:
-            # The carrot is the goal: how near the rollout comes to it (it stops there, it does
-            # not drive through it), and no reward for speed or for a heading at the end.
-            d_carrot = np.hypot(carrot[0] - xs, carrot[1] - ys).min(axis=1) / L
-            head = np.zeros(n)
+        carrot_d = float(inp.carrot_distance)
+        if path.shape[0]:
+            seg = np.hypot(*np.diff(path, axis=0).T) if path.shape[0] > 1 else np.zeros(0)
+            cum = np.concatenate([[0.0], np.cumsum(seg)])
+            final = bool(carrot_d >= cum[-1])
+            spacing = float(cum[-1]) / seg.size if seg.size else 0.1
+            step = max(1, int(round(0.1 / max(spacing, 1e-3))))
+            sub = path[::step]
+            sub_cum = cum[::step]
+            if not final and sub_cum[-1] < cum[-1]:
+                sub = np.vstack([sub, path[-1:]])
+                sub_cum = np.append(sub_cum, cum[-1])
         else:
-            d_carrot = np.hypot(carrot[0] - ex, carrot[1] - ey) / L
-            bearing = np.arctan2(carrot[1] - ey, carrot[0] - ex)
-            head = np.abs((bearing - eth + math.pi) % (2.0 * math.pi) - math.pi) / math.pi
-        # Mean distance of the rollout to the path (points of the path within reach).
-        d_path = _mean_path_distance(path, xs, ys) / 0.5
-        # Closeness costs more the faster the motion: at creep speed a narrow passage is fine.
-        soft = cfg.margin_min + (cfg.clearance_soft - cfg.margin_min) * np.clip(u_target / self.v_max, 0.0, 1.0)
-        clear_pen = np.clip(soft - clear, 0.0, None) / cfg.clearance_soft
-        speed = 1.0 - np.clip(u_target * np.where(reverse, 0.0, 1.0), 0.0, self.v_max) / self.v_max
-        if final:
-            speed = np.zeros(n)
-        nominal = np.abs(cand_v - nom_v) / self.v_max + 0.3 * np.abs(cand_w - nom_w) / self.omega_max
-        return (cfg.w_carrot * d_carrot + cfg.w_path * np.minimum(d_path, 2.0) + cfg.w_heading * head
-                + cfg.w_clearance * clear_pen + cfg.w_speed * speed + cfg.w_nominal * inp.nominal_weight * nominal
-                + cfg.w_reverse * reverse.astype(np.float64))
+            cum = np.zeros(1)
+            final = True
+            sub = np.array([[pose.x, pose.y]])
+            sub_cum = np.zeros(1)
+        sx, sy = to_robot(sub)
+        sx, sy = np.ascontiguousarray(sx), np.ascontiguousarray(sy)
+        # The carrot: the farthest path point within carrot_distance that the robot can drive to
+        # in a straight line (as the paper's switching takes the farthest key point in sight), so
+        # the cost never lures the robot across a corner the path goes round.
+        last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
+        last = min(max(last, 0), sub.shape[0] - 1)
+        q = _visible_index(px, py, sx, sy, last, self.radius + cfg.contact_margin)
+        if q < last:
+            q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
+            final = False
+            carrot_d = max(float(sub_cum[q]), MIN_CARROT)
+            cx, cy = float(sx[q]), float(sy[q])
+        elif path.shape[0]:
+            (cx,), (cy,) = to_robot(np.array([_point_at(path, cum, carrot_d)]))
+        else:
+            cx, cy = 0.0, 0.0
+        ppl = np.asarray(inp.people, dtype=np.float64).reshape(-1, 5)
+        if ppl.shape[0]:
+            qx, qy = to_robot(ppl[:, :2])
+            vx = c * ppl[:, 2] + sn * ppl[:, 3]
+            vy = -sn * ppl[:, 2] + c * ppl[:, 3]
+            ppl = np.stack([qx, qy, vx, vy, ppl[:, 4]], axis=1)
+        prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
+                        self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
+                        cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
+                        carrot_d, cfg.contact_margin, cfg.stop_margin])
+        weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed, cfg.w_people,
+                            cfg.w_nominal * inp.nominal_weight, cfg.w_reverse])
+        # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
+        # same arc form one group (the kernel works out each point's geometry once per arc).
+        v0 = float(inp.v0)
+        k0 = float(inp.omega0) / v0 if abs(v0) > 1e-3 else 0.0
+        moving = cand_v != 0.0
+        kappas = np.where(moving, cand_w / np.where(moving, cand_v, 1.0), k0)
+        directions = np.where(cand_v < 0.0, -1.0, np.where(moving, 1.0, 1.0 if v0 >= 0.0 else -1.0))
+        change = (kappas[1:] != kappas[:-1]) | (directions[1:] != directions[:-1])
+        groups = np.concatenate([[0], np.flatnonzero(change) + 1, [cand_v.size]]).astype(np.int64)
+        static_ok, static_t, contact, people_ttc, cost = _evaluate_kernel(
+            px, py, np.ascontiguousarray(cand_v, dtype=np.float64), np.ascontiguousarray(cand_w, dtype=np.float64),
+            np.ascontiguousarray(kappas), np.ascontiguousarray(directions), groups, v0, self.times, prm,
+            np.ascontiguousarray(sx), np.ascontiguousarray(sy), float(cx), float(cy), final,
+            np.ascontiguousarray(ppl), weights, float(nom_v), float(nom_w))
+        ok = static_ok & (people_ttc > cfg.people_hard_time)
+        return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc)
 
 
 def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float]:
@@ -450,35 +710,3 @@ def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float
     span = cum[k + 1] - cum[k]
     f = (s - cum[k]) / span if span > 0 else 0.0
     return float(path[k, 0] + f * (path[k + 1, 0] - path[k, 0])), float(path[k, 1] + f * (path[k + 1, 1] - path[k, 1]))
-
-
-@njit(nogil=True, cache=True)
-def _path_distance_kernel(px, py, sx, sy):
-    """Mean over each row of (px, py) of the distance to the nearest of the points (sx, sy)."""
-    c, k = px.shape
-    out = np.empty(c, dtype=np.float64)
-    m = sx.shape[0]
-    for a in range(c):
-        total = 0.0
-        for b in range(k):
-            x = px[a, b]
-            y = py[a, b]
-            best = math.inf
-            for q in range(m):
-                d = (x - sx[q]) ** 2 + (y - sy[q]) ** 2
-                if d < best:
-                    best = d
-            total += math.sqrt(best)
-        out[a] = total / k
-    return out
-
-
-def _mean_path_distance(path: np.ndarray, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-    """Mean over a rollout's poses (every few steps) of the distance to the path, per candidate.
-    The path (cells a few cm apart) is thinned to ~0.1 m vertices that stand for the polyline."""
-    seg = np.hypot(*np.diff(path, axis=0).T) if path.shape[0] > 1 else np.zeros(0)
-    step = max(1, int(round(0.1 / max(float(np.median(seg)) if seg.size else 0.1, 1e-3))))
-    sub = path[::step]
-    k = max(1, xs.shape[1] // 6)
-    return _path_distance_kernel(np.ascontiguousarray(xs[:, k - 1::k]), np.ascontiguousarray(ys[:, k - 1::k]),
-                                 np.ascontiguousarray(sub[:, 0]), np.ascontiguousarray(sub[:, 1]))

@@ -189,7 +189,8 @@ class RobustLayer:
         elif kind is Recovery.ROTATE and self._last_theta is not None:
             self.recovery.turned += abs((pose.theta - self._last_theta + math.pi) % (2.0 * math.pi) - math.pi)
         elif kind is Recovery.BACKUP:
-            self.recovery.backed = math.hypot(pose.x - self._behaviour_from[0], pose.y - self._behaviour_from[1])
+            self.recovery.backed = max(self.recovery.backed, math.hypot(pose.x - self._behaviour_from[0],
+                                                                        pose.y - self._behaviour_from[1]))
         if self.recovery.behaviour_done(t):
             self.recovery.finish(t)
             self._last_request_t = -math.inf  # replan at once after the behaviour
@@ -248,7 +249,9 @@ class RobustLayer:
         pts = self.memory.points_near(pose.x, pose.y, PATH_CHECK_AHEAD + self.radius)
         if pts.shape[0] == 0:
             return False
-        far = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > self.radius + KEEP_CLEAR
+        # Remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its own
+        # spot); path points that only those cells could block are not checked either.
+        far = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR
         ahead = ahead[far]
         if ahead.shape[0] == 0:
             return False

@@ -56,12 +56,27 @@ class MotionConfig:
 
     horizon: float = spec(3.0, gt=0.0, doc="rollout length (s)")
     dt: float = spec(0.1, gt=0.0, doc="rollout step (s) for the path, progress and people checks")
-    speeds: int = spec(6, ge=2, le=20, doc="forward speeds sampled in (0, robot.v_max]")
-    turn_rates: int = spec(15, ge=3, le=41, doc="turn rates sampled in [-robot.omega_max, robot.omega_max] (odd: 0 included)")
+    speeds: int = spec(6, ge=2, le=20, doc="forward speeds sampled in (0, robot.v_max], besides the 0.05 m/s creep")
+    curvatures: tuple[float, ...] = spec(
+        (0.0, 0.3, -0.3, 0.7, -0.7, 1.2, -1.2, 2.0, -2.0, 3.2, -3.2, 5.0, -5.0),
+        doc="arc curvatures (1/m, + left) of the forward candidates; a speed whose turn rate would exceed "
+        "robot.omega_max on an arc is left out",
+    )
+    turn_rates: int = spec(9, ge=3, le=41, doc="turn-in-place rates sampled in [-robot.omega_max, robot.omega_max] (odd)")
     reverse_speed: float = spec(0.15, ge=0.0, doc="speed (m/s) of the reverse candidates (0: never reverse)")
-    margin_min: float = spec(0.02, ge=0.0, doc="static clearance (m) kept beyond robot.radius at standstill")
-    margin_per_speed: float = spec(0.2, ge=0.0, doc="static clearance grows by this (s) times the speed (m/s)")
+    contact_margin: float = spec(
+        0.01, ge=0.0, doc="a motion is ruled out when it would bring the disk this close (m) to a point"
+    )
+    margin_min: float = spec(
+        0.02, ge=0.0, doc="clearance (m) beyond robot.radius below which the robot only creeps (0.05 m/s)"
+    )
+    margin_per_speed: float = spec(
+        0.2, ge=0.0, doc="the clearance needed grows by this (s) times the speed (m/s): v <= (c - margin_min) / this"
+    )
     reaction_time: float = spec(0.15, ge=0.0, doc="the robot keeps going this long (s) before it brakes")
+    stop_margin: float = spec(
+        0.05, ge=0.0, doc="free travel (m) a motion must leave beyond its reaction and braking distance"
+    )
     brake_decel: float = spec(1.0, gt=0.0, doc="deceleration (m/s^2) assumed for a stop before an obstacle")
     people_margin: float = spec(0.15, ge=0.0, doc="clearance (m) kept from a tracked person's predicted disk")
     people_hard_time: float = spec(2.0, gt=0.0, doc="a predicted contact sooner than this (s) rules a motion out")
