@@ -425,6 +425,10 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
                 break
             commands = [GoalRequest(float(goals[goal_idx][0]), float(goals[goal_idx][1]), "sim")]
             awaiting = True
+        elif out.mode == "failed" and awaiting:
+            end = "failed"  # the robust profile's recovery budget is spent (core.failure says why)
+            events.append((t, f"goal {goal_idx} failed: {core.failure}"))
+            break
         elif out.mode == "idle" and awaiting and k > 0 and core.open_job is None and core.goal is None:
             end = "goal_rejected"
             break
@@ -450,6 +454,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     P = np.asarray(poses, dtype=np.float64).reshape(-1, 3)
     E = np.asarray(ests, dtype=np.float64).reshape(-1, 3)
     extra = {"planner": settings.planner, "end": end, "goals_reached": len(goal_times),
+             "failure": core.failure,
              "localization": cfg.localization.method, **pose_error_stats(P, E),
              "stop_reason_ticks": dict(sorted(reason_ticks.items())),
              "plan_ms_max": max(plan_ms, default=0.0), "slip_events": corrupt.slip_events}

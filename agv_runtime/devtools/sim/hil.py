@@ -481,6 +481,8 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                     break
             else:
                 arrived_since = None
+            if rep is not None and rep.output.mode == "failed":
+                break  # the runtime gave the goal up (its reason is in its log and diagnostics)
             first_tick = ticks["first"]
             if first_tick is not None and t - first_tick > scn.time_limit:
                 break

@@ -1,0 +1,75 @@
+"""The robust profile end to end in the lockstep simulator: replanning on the obstacle memory,
+recoveries with a budget and a failed goal with its reason, determinism."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from agv_runtime.config import load_config
+from agv_runtime.devtools.sim.fast import CoreSettings, run_core
+from agv_runtime.devtools.sim.raycast import LidarModel
+from agv_runtime.devtools.sim.world import BoxObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.shipped import default_sim_config
+from agv_runtime.types import Pose2D
+
+RES = 0.05
+
+
+def two_aisles() -> GridMap:
+    """16 x 7 m hall split by a rack (y 3.2..3.8, x 3..13): two aisles joined at both ends."""
+    occ = np.zeros((int(7 / RES), int(16 / RES)), dtype=np.int8)
+    occ[0, :] = occ[-1, :] = 100
+    occ[:, 0] = occ[:, -1] = 100
+    occ[int(3.2 / RES):int(3.8 / RES), int(3.0 / RES):int(13.0 / RES)] = 100
+    return GridMap(occ, RES, 0.0, 0.0, name="two_aisles")
+
+
+def settings() -> CoreSettings:
+    return CoreSettings(lidar=LidarModel.lms111(0.5, 50.0, 0.01), seed=1)
+
+
+def cfg(*extra):
+    return load_config(default_sim_config(), ["mission.initial_pose=[1.5, 1.6, 0.0]", *extra])
+
+
+def test_an_aisle_blocked_by_an_unknown_wall_is_left_for_the_other_one():
+    grid = two_aisles()
+    # The lower aisle (y 0..3.2) is walled off at x = 8 by boxes the map does not have.
+    wall = BoxObstacle((8.0, 1.6), (0.4, 3.2))
+    world = World(grid, (wall,))
+    res = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], cfg(), grid, settings(), 120.0)
+    s = res.summary
+    assert s.reached and not s.collision, (res.end, res.events[-5:])
+    # Replanned on what the memory holds (the wall seen far ahead, or the path running into it).
+    assert any(reason in ("blocked", "memory") for reason, _ in res.plans)
+    # It went round through the upper aisle.
+    assert res.poses[:, 1].max() > 3.8 + 0.25
+    assert s.min_clearance_m > 0.0
+
+
+def test_a_goal_walled_in_by_unknown_obstacles_fails_with_a_reason_after_the_recoveries():
+    grid = two_aisles()
+    # Both aisles closed at x = 8: the goal cannot be reached; the map says it can.
+    world = World(grid, (BoxObstacle((8.0, 1.6), (0.4, 3.2)), BoxObstacle((8.0, 5.4), (0.4, 3.2))))
+    c = cfg("planner.recovery.max_attempts=4", "planner.recovery.stall_time=3")
+    res = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], c, grid, settings(), 300.0)
+    assert not res.summary.reached and res.end == "failed", (res.end, res.events[-5:])
+    failure = res.summary.extra["failure"]
+    assert "stalled 4 times" in failure or "no progress" in failure
+    recoveries = [e for _, e in res.events if e.startswith("recovering (")]
+    kinds = [e.split("(")[1].split(")")[0] for e in recoveries]
+    # The order starts afresh after real progress (here: after crossing to the other aisle); the
+    # last four, without progress between them, are the whole sequence in order.
+    assert kinds[0] == "replan_blocked" and kinds[-4:] == ["replan_blocked", "rotate", "backup", "wait"], kinds
+    assert res.times[-1] < 300.0  # it gave up; it did not run out the clock
+    assert not res.summary.collision
+
+
+def test_robust_runs_are_deterministic():
+    grid = two_aisles()
+    world = World(grid, (BoxObstacle((8.0, 1.6), (0.6, 0.6)),))
+    a = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], cfg(), grid, settings(), 60.0)
+    b = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], cfg(), grid, settings(), 60.0)
+    assert a.summary.reached and np.array_equal(a.commands, b.commands)
+    assert [r for r, _ in a.plans] == [r for r, _ in b.plans]
