@@ -28,17 +28,43 @@ from agv_runtime.planning.risk import edt_squared
 from agv_runtime.types import Pose2D, Scan
 
 _EMPTY_XY = np.zeros((0, 2), dtype=np.float64)
+# At most this many cells are remembered at once (a full memory marks no new cell): 2 MiB of
+# list, about 650 m^2 of unknown obstacles at 0.05 m cells.
+MAX_CELLS = 1 << 18
 
 
 @njit(nogil=True, cache=True)
-def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss, cap, occupied, bbox):
+def _list_add(slot, cells, count, idx):
+    """Append linear cell ``idx`` to the occupied list (no-op when full); returns the new count."""
+    if count < cells.shape[0]:
+        slot[idx] = count
+        cells[count] = idx
+        count += 1
+    return count
+
+
+@njit(nogil=True, cache=True)
+def _list_remove(slot, cells, count, idx):
+    """Swap-remove linear cell ``idx`` from the occupied list; returns the new count."""
+    k = slot[idx]
+    if k < 0:
+        return count
+    last = cells[count - 1]
+    cells[k] = last
+    slot[last] = k
+    slot[idx] = -1
+    return count - 1
+
+
+@njit(nogil=True, cache=True)
+def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss, cap, occupied, slot, cells,
+           count):
     """Clear along every ray up to ``clear_to[k]`` (cells, map grid units from the map origin),
-    then add ``hit`` at the end cell of every beam with ``mark[k]``. ``bbox`` [imin, imax, jmin,
-    jmax] grows to cover every cell that became occupied. Returns (cells that became occupied,
-    cells that stopped being occupied)."""
+    then add ``hit`` at the end cell of every beam with ``mark[k]``, keeping the list of occupied
+    cells (``cells[:count]``, linear indices; ``slot`` per cell: its place in the list or -1) up
+    to date. Returns (new count, cells that changed state). A full list marks no new cell."""
     ny, nx = evidence.shape
-    up = 0
-    down = 0
+    changed = 0
     n = angles.shape[0]
     for k in range(n):
         length = clear_to[k]
@@ -71,7 +97,8 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
                     if ne < 0:
                         ne = 0
                     if e >= occupied and ne < occupied:
-                        down += 1
+                        changed += 1
+                        count = _list_remove(slot, cells, count, j * nx + i)
                     evidence[j, i] = ne
             else:
                 break
@@ -97,17 +124,30 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
         if ne > cap:
             ne = cap
         if e < occupied and ne >= occupied:
-            up += 1
-            if i < bbox[0]:
-                bbox[0] = i
-            if i > bbox[1]:
-                bbox[1] = i
-            if j < bbox[2]:
-                bbox[2] = j
-            if j > bbox[3]:
-                bbox[3] = j
+            if count >= cells.shape[0]:
+                continue  # the list is full: the cell stays below the threshold
+            changed += 1
+            count = _list_add(slot, cells, count, j * nx + i)
         evidence[j, i] = ne
-    return up, down
+    return count, changed
+
+
+@njit(nogil=True, cache=True)
+def _clear_box(evidence, occupied, slot, cells, count, i0, i1, j0, j1, ox, oy, res, x, y, r2):
+    """Zero every cell of the box whose centre is within sqrt(r2) of (x, y); returns (count,
+    occupied cells removed)."""
+    nx = evidence.shape[1]
+    removed = 0
+    for j in range(j0, j1 + 1):
+        cy = oy + (j + 0.5) * res
+        for i in range(i0, i1 + 1):
+            cx = ox + (i + 0.5) * res
+            if (cx - x) ** 2 + (cy - y) ** 2 <= r2:
+                if evidence[j, i] >= occupied:
+                    removed += 1
+                    count = _list_remove(slot, cells, count, j * nx + i)
+                evidence[j, i] = 0
+    return count, removed
 
 
 class ObstacleMemory:
@@ -129,9 +169,13 @@ class ObstacleMemory:
         else:
             self.map_near = np.zeros_like(mask)
         self.version = 0
-        # Cells ever marked lie in this box [imin, imax, jmin, jmax] (empty while imin > imax).
-        self._bbox = np.array([grid.width, -1, grid.height, -1], dtype=np.int64)
+        # The occupied cells as a list of linear indices (j * width + i), kept by every update, so
+        # queries cost what the memory holds, not what the map measures.
+        self._slot = np.full(grid.height * grid.width, -1, dtype=np.int32)
+        self._cells = np.zeros(min(grid.height * grid.width, MAX_CELLS), dtype=np.int64)
         self._count = 0
+        self._xy_version = -1
+        self._xy = _EMPTY_XY
 
     # ------------------------------------------------------------------ update
     def update(self, scan: Scan, pose: Pose2D, skip: Optional[np.ndarray] = None) -> int:
@@ -149,12 +193,12 @@ class ObstacleMemory:
         angles = scan.angles + pose.theta
         ox = (pose.x - g.origin_x) / res
         oy = (pose.y - g.origin_y) / res
-        up, down = _trace(self.evidence, self.map_near, ox, oy, angles, r / res, clear_m / res, mark,
-                          int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied), self._bbox)
-        self._count += up - down
-        if up or down:
+        self._count, changed = _trace(self.evidence, self.map_near, ox, oy, angles, r / res, clear_m / res, mark,
+                                      int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied),
+                                      self._slot, self._cells, self._count)
+        if changed:
             self.version += 1
-        return int(up + down)
+        return int(changed)
 
     def clear_disk(self, x: float, y: float, radius: float) -> int:
         """Forget every cell whose centre is within ``radius`` (m) of (x, y); returns how many
@@ -166,16 +210,12 @@ class ObstacleMemory:
         i1, j1 = min(int(i1), g.width - 1), min(int(j1), g.height - 1)
         if i1 < i0 or j1 < j0:
             return 0
-        ii, jj = np.meshgrid(np.arange(i0, i1 + 1), np.arange(j0, j1 + 1))
-        cx, cy = g.cell_to_world(ii, jj)
-        inside = (cx - x) ** 2 + (cy - y) ** 2 <= radius * radius
-        block = self.evidence[j0:j1 + 1, i0:i1 + 1]
-        removed = int(np.count_nonzero(inside & (block >= self.cfg.occupied)))
-        block[inside] = 0
+        self._count, removed = _clear_box(self.evidence, np.int8(self.cfg.occupied), self._slot, self._cells,
+                                          self._count, i0, i1, j0, j1, g.origin_x, g.origin_y, g.resolution,
+                                          float(x), float(y), float(radius) ** 2)
         if removed:
             self.version += 1
-            self._count -= removed
-        return removed
+        return int(removed)
 
     # ------------------------------------------------------------------ queries
     def occupied_mask(self) -> np.ndarray:
@@ -184,39 +224,30 @@ class ObstacleMemory:
 
     def occupied_cells(self) -> np.ndarray:
         """(M, 2) int64 (i, j) of the occupied cells, sorted by (j, i): deterministic."""
-        imin, imax, jmin, jmax = (int(v) for v in self._bbox)
-        if imin > imax:
-            return np.zeros((0, 2), dtype=np.int64)
-        block = self.evidence[jmin:jmax + 1, imin:imax + 1] >= self.cfg.occupied
-        jj, ii = np.nonzero(block)
-        return np.stack([ii + imin, jj + jmin], axis=1).astype(np.int64)
+        idx = np.sort(self._cells[:self._count])
+        w = self.grid.width
+        return np.stack([idx % w, idx // w], axis=1).astype(np.int64)
 
     def occupied_xy(self) -> np.ndarray:
-        """(M, 2) centres (m, map frame) of the occupied cells, in :meth:`occupied_cells` order."""
-        cells = self.occupied_cells()
-        if cells.shape[0] == 0:
-            return _EMPTY_XY
-        x, y = self.grid.cell_to_world(cells[:, 0], cells[:, 1])
-        return np.stack([x, y], axis=1)
+        """(M, 2) centres (m, map frame) of the occupied cells, in :meth:`occupied_cells` order
+        (cached until the memory changes; treat it as read-only)."""
+        if self._xy_version != self.version:
+            cells = self.occupied_cells()
+            if cells.shape[0] == 0:
+                self._xy = _EMPTY_XY
+            else:
+                x, y = self.grid.cell_to_world(cells[:, 0], cells[:, 1])
+                self._xy = np.stack([x, y], axis=1)
+            self._xy_version = self.version
+        return self._xy
 
     def points_near(self, x: float, y: float, radius: float) -> np.ndarray:
         """(M, 2) centres (m, map frame) of occupied cells within ``radius`` of (x, y)."""
-        g = self.grid
-        imin, imax, jmin, jmax = (int(v) for v in self._bbox)
-        if imin > imax:
+        pts = self.occupied_xy()
+        if pts.shape[0] == 0:
             return _EMPTY_XY
-        i0, j0 = g.world_to_cell(x - radius, y - radius)
-        i1, j1 = g.world_to_cell(x + radius, y + radius)
-        i0, i1 = max(int(i0), imin), min(int(i1), imax)
-        j0, j1 = max(int(j0), jmin), min(int(j1), jmax)
-        if i1 < i0 or j1 < j0:
-            return _EMPTY_XY
-        jj, ii = np.nonzero(self.evidence[j0:j1 + 1, i0:i1 + 1] >= self.cfg.occupied)
-        if ii.size == 0:
-            return _EMPTY_XY
-        px, py = g.cell_to_world(ii + i0, jj + j0)
-        near = (px - x) ** 2 + (py - y) ** 2 <= radius * radius
-        return np.stack([px[near], py[near]], axis=1)
+        near = (pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius
+        return pts[near]
 
     def explained(self, points_xy: np.ndarray) -> np.ndarray:
         """bool (M,): the point lies in an occupied memory cell (a static-structure explainer)."""

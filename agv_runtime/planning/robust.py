@@ -86,6 +86,41 @@ def boundary_points(grid: GridMap, unknown_is_obstacle: bool) -> np.ndarray:
     return inner & ~all_nb
 
 
+class _FaceIndex:
+    """The map's obstacle faces (cell centres, map frame) bucketed in square tiles, so the faces
+    near the robot are found without scanning the map each period."""
+
+    TILE = 1.0  # m
+
+    def __init__(self, grid: GridMap, faces: np.ndarray):
+        jj, ii = np.nonzero(faces)
+        x, y = grid.cell_to_world(ii, jj)
+        self.origin = (grid.origin_x, grid.origin_y)
+        tx = np.floor((x - grid.origin_x) / self.TILE).astype(np.int64)
+        ty = np.floor((y - grid.origin_y) / self.TILE).astype(np.int64)
+        self.tiles: dict[tuple[int, int], np.ndarray] = {}
+        if x.size:
+            key = tx * 100003 + ty
+            order = np.argsort(key, kind="stable")
+            pts = np.stack([x[order], y[order]], axis=1)
+            k_sorted = key[order]
+            starts = np.flatnonzero(np.concatenate([[True], k_sorted[1:] != k_sorted[:-1]]))
+            ends = np.concatenate([starts[1:], [k_sorted.size]])
+            for a, b in zip(starts, ends):
+                i = int(order[a])
+                self.tiles[(int(tx[i]), int(ty[i]))] = pts[a:b]
+
+    def near(self, x: float, y: float, radius: float) -> np.ndarray:
+        ox, oy = self.origin
+        t0x, t1x = int(math.floor((x - radius - ox) / self.TILE)), int(math.floor((x + radius - ox) / self.TILE))
+        t0y, t1y = int(math.floor((y - radius - oy) / self.TILE)), int(math.floor((y + radius - oy) / self.TILE))
+        parts = [self.tiles[(i, j)] for i in range(t0x, t1x + 1) for j in range(t0y, t1y + 1) if (i, j) in self.tiles]
+        if not parts:
+            return _EMPTY
+        pts = np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
+        return pts[(pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius]
+
+
 class RobustLayer:
     """See the module docstring. ``cfg``: the whole Config; ``memory``: the obstacle memory (an
     :class:`~agv_runtime.planning.obstacle_memory.ObstacleMemory` or None)."""
@@ -100,7 +135,7 @@ class RobustLayer:
         self.motion = MotionSelector(cfg.planner.motion, r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max)
         self.recovery = RecoveryManager(cfg.planner.recovery)
         self.rcfg = cfg.planner.recovery
-        self._faces = boundary_points(grid, cfg.planner.global_.unknown_is_obstacle)
+        self._faces = _FaceIndex(grid, boundary_points(grid, cfg.planner.global_.unknown_is_obstacle))
         self._trail: deque[tuple[float, float]] = deque(maxlen=400)
         self._blocked: list[tuple[float, float, float, float]] = []  # x, y, radius, until
         self._last_request_t = -math.inf
@@ -113,6 +148,7 @@ class RobustLayer:
         self._failed = ""
         self._behaviour_from = (0.0, 0.0)
         self._retry_after = -math.inf
+        self._blocked_key: tuple = ()
         self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
         self._lane_since = -math.inf
 
@@ -242,7 +278,12 @@ class RobustLayer:
 
     def path_blocked(self, pose: Pose2D) -> bool:
         """Whether the path ahead (``PATH_CHECK_AHEAD`` m) passes within robot.radius of a
-        remembered obstacle (i.e. through the memory's C-space), beyond the robot's own spot."""
+        remembered obstacle (i.e. through the memory's C-space), beyond the robot's own spot.
+        Checked again only when the memory, the plan or the robot's place on it changed."""
+        key = (self.memory.version, id(self._path), self._path_index // 4)
+        if key == self._blocked_key:
+            return False  # unchanged since a check that found nothing (a found block replans)
+        self._blocked_key = key
         ahead = self._path_slice(PATH_CHECK_AHEAD)
         if ahead.shape[0] == 0:
             return False
@@ -408,18 +449,7 @@ class RobustLayer:
         return inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
 
     def _faces_near(self, pose: Pose2D, radius: float) -> np.ndarray:
-        g = self.grid
-        i0, j0 = g.world_to_cell(pose.x - radius, pose.y - radius)
-        i1, j1 = g.world_to_cell(pose.x + radius, pose.y + radius)
-        i0, j0 = max(int(i0), 0), max(int(j0), 0)
-        i1, j1 = min(int(i1), g.width - 1), min(int(j1), g.height - 1)
-        if i1 < i0 or j1 < j0:
-            return _EMPTY
-        jj, ii = np.nonzero(self._faces[j0:j1 + 1, i0:i1 + 1])
-        if ii.size == 0:
-            return _EMPTY
-        x, y = g.cell_to_world(ii + i0, jj + j0)
-        return np.stack([x, y], axis=1)
+        return self._faces.near(pose.x, pose.y, radius)
 
     def _advance(self, pose: Pose2D) -> float:
         """Move the progress index to the nearest path vertex ahead; the path still to drive (m)."""
