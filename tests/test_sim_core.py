@@ -120,9 +120,9 @@ def test_noisy_odometry_fails_alone_and_passes_with_the_localizer():
     bad = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg),
                    good.summary.time_s + 10.0)
     assert not bad.summary.reached
-    # Drift, not the planner, is why: the estimate is off by far more than the goal tolerance
-    # (the robust profile stops once the drifted estimate runs into the map; the paper's drifts on).
-    assert bad.summary.extra["pose_max_m"] > 0.5
+    # Drift, not the planner, is why: the estimate is off by more than an arrival may be (the
+    # robust profile stops once the drifted estimate runs into the map; the paper's drifts on).
+    assert bad.summary.extra["pose_max_m"] > cfg.planner.local.goal_tolerance + 0.1
 
 
 def test_baselines_run_under_the_same_safety_supervisor():
