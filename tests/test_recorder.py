@@ -27,6 +27,7 @@ from agv_runtime.config.sections.recorder import RecorderConfig
 from agv_runtime.config.sections.safety import SafetyConfig
 from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.perception import Track
 from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
 from agv_runtime.recorder import messages as msgs
 from agv_runtime.recorder.writer import CAN_BATCH_MAX_FRAMES
@@ -104,6 +105,9 @@ def record_everything(rec: McapRecorder, t: float) -> None:
     rec.record_pose(Pose2D(1.5, -0.5, 0.7), t)
     rec.record_plan(np.array([[0.0, 0.0], [1.0, 0.5], [2.0, 1.0]]), np.array([[0.0, 0.0], [2.0, 1.0]]), t)
     rec.record_window((1.5, -0.5), 1.2, t, subgoal_xy=(2.0, 1.0))
+    rec.record_tracks((Track(7, 3.0, 1.0, 0.6, -0.8, 0.25, True, True, 2.0, 20, 0, t, 0.03, 0.1, (9e-4, 0.0, 9e-4)),
+                       Track(8, 4.0, 2.0, 0.0, 0.01, 0.3, False, False, 0.1, 2, 1, t, 0.05, 0.5, (2e-3, 0.0, 2e-3))),
+                      t, lifetime_s=0.24)
     rec.record_command(VelocityCommand(0.0, 0.0), t, planner_cmd=VelocityCommand(0.4, 0.1), wheels=(0.0, 0.0),
                        allowed=False)
     rec.record_wheel_feedback(Feedback(t, 1.0, 1.1, 10.0, 11.0, "operation_enabled", None))
@@ -181,6 +185,17 @@ def test_file_holds_every_channel_with_valid_json(tmp_path: Path):
     assert health["scan_age_ms"] == 4.0 and health["recorder"]["state"] == "recording"
     assert seen["/log"][0]["level"] == 3 and seen["/log"][0]["message"] == "a warning"
     assert seen["/cmd"][0]["planner_v"] == 0.4 and seen["/cmd"][0]["allowed"] is False
+    scene = seen["/tracks"][0]
+    assert [d["type"] for d in scene["deletions"]] == [1]  # all earlier track entities go first
+    moving, tentative = scene["entities"]
+    assert moving["id"] == "track_7" and moving["frame_id"] == "map"
+    assert moving["lifetime"] == {"sec": 0, "nsec": 240_000_000}
+    assert moving["cylinders"][0]["size"]["x"] == 0.5 and moving["cylinders"][0]["pose"]["position"]["x"] == 3.0
+    arrow = moving["arrows"][0]  # 1 m/s along -53 deg: 1 m long, yaw atan2(-0.8, 0.6)
+    assert arrow["shaft_length"] == pytest.approx(1.0)
+    assert 2 * np.arctan2(arrow["pose"]["orientation"]["z"], arrow["pose"]["orientation"]["w"]) == pytest.approx(np.arctan2(-0.8, 0.6))
+    assert moving["texts"][0]["text"] == "7" and {"key": "moving", "value": "true"} in moving["metadata"]
+    assert tentative["arrows"] == [] and tentative["cylinders"][0]["color"]["a"] < moving["cylinders"][0]["color"]["a"]
     # Log times are wall clock: wall offset + monotonic stamp.
     sec = seen["/scan"][0]["timestamp"]["sec"]
     assert abs(sec - 1.7e9) < 2
@@ -275,7 +290,7 @@ def test_recover_a_complete_file_keeps_everything(tmp_path: Path):
     rec.close()
     out = tmp_path / "copy.mcap"
     report = recover(rec.files[0], out)
-    assert report.complete and report.messages == 15 and report.metadata == 1
+    assert report.complete and report.messages == 16 and report.metadata == 1
     assert [m.data for _, _, m in read_all(out)[1]] == [m.data for _, _, m in read_all(rec.files[0])[1]]
 
 
@@ -352,56 +367,99 @@ class FailingFile(io.RawIOBase):
         raise OSError(errno.EBADF, "no fd")
 
 
-def test_write_error_stops_recording_with_an_alarm_and_never_raises(tmp_path: Path):
+def test_write_error_pauses_recording_with_one_alarm_and_never_raises(tmp_path: Path):
     alarms = []
-    rec = McapRecorder(cfg(chunk_size=2048, chunk_max_age=0.05), tmp_path, on_alarm=alarms.append,
-                       opener=lambda p: FailingFile(20_000))
+    clock = FakeClock()
+    rec = McapRecorder(cfg(chunk_size=2048, chunk_max_age=0.05, retry_seconds=5.0), tmp_path,
+                       on_alarm=alarms.append, clock=clock, opener=lambda p: FailingFile(20_000))
     rec.start()
-    t = time.monotonic()
+    t = clock()
     deadline = time.monotonic() + 5.0
     k = 0
     while rec.recording and time.monotonic() < deadline:
         rec.record_scan(scan_at(t + 0.02 * k))  # must never raise
         k += 1
         time.sleep(0.002)
+        clock.advance(0.01)  # chunks age out; stays below retry_seconds for the whole loop
     assert not rec.recording
-    assert rec.record_scan(scan_at(t)) is False
-    status = rec.close()
-    assert status.state is RecorderState.FAILED
-    assert alarms and "No space left on device" in alarms[0] and status.error == alarms[0]
+    assert rec.record_scan(scan_at(t)) is False  # refused while paused, counted for the gap
+    time.sleep(0.3)  # several writer polls: no retry before retry_seconds, so no second alarm
+    status = rec.status
+    assert status.state is RecorderState.SUSPENDED
+    assert rec.health["state"] == "suspended" and rec.health["paused_since"] is not None
+    assert status.last_gap is not None and status.last_gap["end_unix"] is None
+    assert status.last_gap["messages_lost"] >= 1
+    assert len(alarms) == 1 and "No space left on device" in alarms[0] and status.error in alarms[0]
+    assert rec.close().state is RecorderState.CLOSED
 
 
-def test_low_disk_space_stops_recording_and_finishes_the_file(tmp_path: Path):
+def test_low_disk_space_pauses_finishes_the_file_and_resumes_in_a_new_file_with_the_gap(tmp_path: Path):
     alarms = []
     free = [10**9]
     clock = FakeClock()
-    rec = McapRecorder(cfg(min_free_bytes=10**6), tmp_path, on_alarm=alarms.append, clock=clock,
-                       disk_free=lambda p: free[0])
+    rec = McapRecorder(cfg(min_free_bytes=10**6, retry_seconds=5.0), tmp_path, on_alarm=alarms.append, clock=clock,
+                       wall_clock=lambda: 1.7e9 + 1000.0, disk_free=lambda p: free[0])
     rec.start()
     rec.record_pose(Pose2D(0, 0, 0), clock())
-    time.sleep(0.1)
+    wait_until(lambda: rec.status.messages >= 2)
     free[0] = 10
     clock.advance(2.0)  # the disk is checked once a second
-    deadline = time.monotonic() + 3.0
-    while rec.recording and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert rec.close().state is RecorderState.FAILED
-    assert "disk almost full" in alarms[0]
+    wait_until(lambda: alarms)
+    assert rec.status.state is RecorderState.SUSPENDED and "disk almost full" in alarms[0] and not rec.recording
     _, items = read_all(rec.files[0])  # still a complete, indexed file
     assert [c.topic for _, c, _ in items] == ["/pose", "/tf"]
+    assert rec.record_pose(Pose2D(9, 9, 0), clock()) is False  # lost in the gap: two messages
+    clock.advance(3.0)
+    time.sleep(0.3)
+    assert rec.status.state is RecorderState.SUSPENDED  # the retry found the disk still full
+    free[0] = 10**9
+    clock.advance(5.0)
+    wait_until(lambda: rec.recording)
+    rec.record_pose(Pose2D(1, 0, 0), clock())
+    status = rec.close()
+    assert len(alarms) == 1 and status.gaps == 1 and status.error is None
+    assert len(rec.files) == 2
+    gap = status.last_gap
+    assert gap["reason"].startswith("disk almost full") and gap["previous_file"] == rec.files[0].name
+    assert gap["next_file"] == rec.files[1].name and gap["messages_lost"] == 2  # /pose and /tf refused
+    assert 5.0 <= gap["seconds"] <= 8.0 + 1e-6
+    with open(rec.files[1], "rb") as f:
+        meta = {m.name: m.metadata for m in make_reader(f).iter_metadata()}
+    assert meta["gap"]["previous_file"] == rec.files[0].name and meta["gap"]["reason"] == gap["reason"]
+    assert float(meta["gap"]["end_unix"]) - float(meta["gap"]["start_unix"]) == pytest.approx(gap["seconds"], abs=0.01)
+    logs = [json.loads(m.data)["message"] for _, c, m in read_all(rec.files[1])[1] if c.topic == "/log"]
+    assert any("resumed" in line and rec.files[1].name in line for line in logs)
+    poses = [json.loads(m.data) for _, c, m in read_all(rec.files[1])[1] if c.topic == "/pose"]
+    assert [p["pose"]["position"]["x"] for p in poses] == [1.0]
+    assert rec.health["gaps"] == 1 and rec.health["last_gap_s"] == gap["seconds"]
 
 
-def test_unwritable_directory_alarms_instead_of_raising(tmp_path: Path):
+def test_unwritable_directory_alarms_and_records_once_it_can(tmp_path: Path):
     blocker = tmp_path / "file"
     blocker.write_text("x")
     alarms = []
-    rec = McapRecorder(cfg(), blocker / "logs", on_alarm=alarms.append)
+    rec = McapRecorder(cfg(retry_seconds=0.1), blocker / "logs", on_alarm=alarms.append)
     rec.start()
-    deadline = time.monotonic() + 2.0
-    while rec.recording and time.monotonic() < deadline:
-        time.sleep(0.01)
+    wait_until(lambda: alarms)
     rec.record_pose(Pose2D(0, 0, 0), 0.0)
-    assert rec.close().state is RecorderState.FAILED and alarms
+    assert not rec.recording and len(alarms) == 1
+    blocker.unlink()
+    blocker.mkdir()  # now the folder can be made: the next retry records
+    wait_until(lambda: rec.recording)
+    rec.record_pose(Pose2D(2, 0, 0), time.monotonic())
+    status = rec.close()
+    assert status.state is RecorderState.CLOSED and status.gaps == 1 and len(alarms) == 1
+    assert status.retries >= 1
+    _, items = read_all(rec.files[-1])
+    poses = [json.loads(m.data)["pose"]["position"]["x"] for _, c, m in items if c.topic == "/pose"]
+    assert len(rec.files) == 1 and poses == [2.0]
+
+
+def wait_until(cond, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not cond():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.01)
 
 
 def test_full_queue_drops_without_blocking(tmp_path: Path):

@@ -61,6 +61,9 @@ FAILED = "failed"
 STALL = "stall"
 BLOCKED = "blocked"
 
+# Memory cells within a moving person's radius plus this (m) are forgotten each scan.
+PERSON_CLEAR = 0.1
+
 _EMPTY_REGIONS = np.zeros((0, 2), dtype=np.float64)
 _EMPTY_POINTS = np.zeros((0, 2), dtype=np.float64)
 
@@ -303,7 +306,12 @@ class HybridPlanner:
             self._remember(scan, pose, t)
         elif self.memory is not None and scan.stamp != self._memory_stamp:
             self._memory_stamp = scan.stamp
-            self.memory.update(scan, pose, (perception or NO_PERCEPTION).moving_beams)
+            perc = perception or NO_PERCEPTION
+            # Where a moving person is, nothing static is: forget what was marked there before the
+            # tracker knew them (their beams clear but do not mark from now on).
+            for x, y, _, _, r in np.asarray(perc.people, dtype=np.float64).reshape(-1, 5):
+                self.memory.clear_disk(float(x), float(y), float(r) + PERSON_CLEAR)
+            self.memory.update(scan, pose, perc.moving_beams)
         tr = self._track
         if tr is None:
             return self._finish(STOP, LocalDiagnostics(t=t, status=IDLE, replan_count=self._replan_count))

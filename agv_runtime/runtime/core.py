@@ -26,6 +26,7 @@ from agv_runtime.control.kinematics import wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
 from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
 from agv_runtime.localization.localizer import make_pose_estimator
+from agv_runtime.perception import Track, make_tracker, pose_at
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.hybrid import FAILED, GOAL_REACHED, RECOVERING, HybridPlanner, LocalDiagnostics, StepResult
@@ -35,6 +36,8 @@ from agv_runtime.runtime.goal_motion import GoalMotion
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 
+# A confirmed track faster than this (m/s) is predicted before the tracker flags it moving.
+PREDICT_SPEED = 0.25
 # A replan starts where the robot is, which after squeezing past an obstacle may be a few cm
 # inside the C-space of the map cells; it then starts from the nearest free cell this near (m).
 REPLAN_START_TOLERANCE = 0.15
@@ -171,6 +174,7 @@ class TickOutput:
     # whether a Pause holds the wheels.
     goal_request: Optional[GoalRequest] = None
     paused: bool = False
+    tracks: tuple[Track, ...] = ()  # perception.tracking: obstacles tracked as of the newest scan
 
 
 # ----------------------------------------------------------------------------- the parts
@@ -216,6 +220,9 @@ class RuntimeCore:
         self.memory: Optional[ObstacleMemory] = self.planner.memory
         self.estimator: PoseEstimator = estimator if estimator is not None else make_pose_estimator(cfg, grid)
         self.safety = SafetySupervisor(cfg.safety)
+        self.tracker = make_tracker(cfg, grid)  # None when perception.tracking is off
+        self._tracks: tuple[Track, ...] = ()
+        self._moving_beams: Optional[np.ndarray] = None
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
         self._last_scan_seq = -1
@@ -332,7 +339,13 @@ class RuntimeCore:
         if new_scan:
             self._last_scan_seq = inp.scan_seq
         estimate = self.estimator.estimate() if self._reset_pending is None else None
-        perception = NO_PERCEPTION
+        if new_scan and estimate is not None and self.tracker is not None:
+            # Tracking runs on each new scan, with the pose carried back to the scan's instant.
+            at_scan = pose_at(estimate.pose, estimate.v, estimate.omega, inp.scan.stamp - estimate.stamp)
+            tracked = self.tracker.update(inp.scan, at_scan, inp.scan.stamp)
+            self._tracks = tracked.tracks
+            self._moving_beams = tracked.beam_mask(moving_only=True)
+        perception = self._perception(now)
 
         plan_job: Optional[PlanJob] = None
         if self._goal_pending is not None and estimate is not None:
@@ -416,6 +429,7 @@ class RuntimeCore:
             localization=loc,
             goal_request=self._goal_request,
             paused=self.motion.paused,
+            tracks=self._tracks,
         )
 
     # ------------------------------------------------------------------ helpers
@@ -426,10 +440,29 @@ class RuntimeCore:
         self._open_job = job
         return job
 
+    def _perception(self, now: float) -> Perception:
+        """The people the planner yields to: confirmed tracks that move (or already go faster
+        than PREDICT_SPEED while the tracker still weighs its moving flag), carried on from their
+        scan's instant to ``now`` at their velocity; and the beams of moving tracks, which are not
+        static obstacles."""
+        rows = []
+        for tr in self._tracks:
+            if tr.confirmed and (tr.moving or tr.speed > PREDICT_SPEED):
+                dt = max(now - tr.stamp, 0.0)
+                rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius))
+        if not rows and self._moving_beams is None:
+            return NO_PERCEPTION
+        people = np.array(rows, dtype=np.float64).reshape(-1, 5)
+        return Perception(people, self._moving_beams)
+
     def _set_goal_request(self, goal: Optional[GoalRequest]) -> None:
         self._goal_request = goal
         self.motion.set_goal(goal)
 
     def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
+        if self.tracker is not None:  # map-frame tracks do not survive a pose jump
+            self.tracker.reset()
+            self._tracks = ()
+            self._moving_beams = None
         self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
         self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")
