@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Optional, Union
+from typing import Optional, Protocol, Union
 
 import numpy as np
 
@@ -25,14 +25,23 @@ from agv_runtime.config import Config
 from agv_runtime.control.fields import FieldSet
 from agv_runtime.control.kinematics import odometry_velocity, wheel_speeds
 from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
-from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
-from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
+from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
+from agv_runtime.localization.localizer import make_pose_estimator
 from agv_runtime.perception import Track, make_tracker, pose_at
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.planning.hybrid import HybridPlanner, LocalDiagnostics
+from agv_runtime.planning.hybrid import FAILED, GOAL_REACHED, RECOVERING, HybridPlanner, LocalDiagnostics, StepResult
+from agv_runtime.planning.obstacle_memory import ObstacleMemory
+from agv_runtime.planning.robust import NO_PERCEPTION, Perception
 from agv_runtime.runtime.goal_motion import GoalMotion
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
+
+
+# A confirmed track faster than this (m/s) is predicted before the tracker flags it moving.
+PREDICT_SPEED = 0.25
+# A replan starts where the robot is, which after squeezing past an obstacle may be a few cm
+# inside the C-space of the map cells; it then starts from the nearest free cell this near (m).
+REPLAN_START_TOLERANCE = 0.15
 
 
 # ----------------------------------------------------------------------------- commands
@@ -128,7 +137,8 @@ class PlanJob:
     start_xy: tuple[float, float]
     goal_xy: tuple[float, float]
     obstacles_xy: Optional[np.ndarray] = None
-    reason: str = "goal"  # "goal", or the replan reason ("stall", "blocked")
+    reason: str = "goal"  # "goal", or the replan reason ("stall", "blocked", "memory", "recovery")
+    start_tolerance: float = 0.0  # m: a replan may start from the nearest free cell this near
 
 
 @dataclass(frozen=True, eq=False)
@@ -168,20 +178,48 @@ class TickOutput:
     tracks: tuple[Track, ...] = ()  # perception.tracking: obstacles tracked as of the newest scan
 
 
+# ----------------------------------------------------------------------------- the parts
+class PeriodPlanner(Protocol):
+    """The per-period planner the core drives: the hybrid planner, or a baseline in the benchmark.
+
+    Plans are handed over between ticks (:meth:`install_plan`, ``is_replan`` False for a new
+    goal's plan); :meth:`step` runs once per tick and may ask for a replan in its diagnostics.
+    ``memory``: the obstacle memory it keeps (None when it keeps none)."""
+
+    memory: Optional[ObstacleMemory]
+
+    def install_plan(self, plan: GlobalPlan, is_replan: Optional[bool] = None) -> int: ...
+
+    def cancel(self) -> None: ...
+
+    def replan_failed(self, t: float) -> None: ...
+
+    def step(self, scan: Scan, pose: Pose2D, t: float, perception: Optional[Perception] = None) -> StepResult: ...
+
+
 # ----------------------------------------------------------------------------- the core
 class RuntimeCore:
     """Deterministic per-tick logic shared by the live runtime, the simulator and replay.
+
+    The parts come in through the constructor (each built from ``cfg`` when not given): the
+    ``global_planner`` (safe A*), the per-period ``planner`` (:class:`PeriodPlanner`; the hybrid
+    planner owns the obstacle memory in the robust profile, :attr:`memory`) and the pose
+    ``estimator`` (:class:`~agv_runtime.localization.interface.PoseEstimator`).
 
     Not thread-safe except :meth:`compute_plan`, which only reads the immutable risk map and
     may run in a worker thread while ticks go on.
     """
 
-    def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None):
+    def __init__(self, cfg: Config, grid: GridMap, global_planner: Optional[GlobalPlanner] = None, *,
+                 planner: Optional[PeriodPlanner] = None, estimator: Optional[PoseEstimator] = None):
         self.cfg = cfg
         self.grid = grid
-        self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_)
-        self.planner = HybridPlanner(grid, cfg, self.global_planner)
-        self.estimator = make_pose_estimator(cfg, grid)
+        robust = cfg.planner.profile == "robust"
+        self.global_planner = global_planner or GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_,
+                                                              thin_keys=robust)
+        self.planner: PeriodPlanner = planner if planner is not None else HybridPlanner(grid, cfg, self.global_planner)
+        self.memory: Optional[ObstacleMemory] = self.planner.memory
+        self.estimator: PoseEstimator = estimator if estimator is not None else make_pose_estimator(cfg, grid)
         # Safety fields (issue 12): the FieldSet replaces the fixed stop zone when enabled; the
         # measured body speed from consecutive wheel odometry picks the field range.
         self.fields: Optional[FieldSet] = FieldSet.from_config(cfg) if cfg.safety.fields.enabled else None
@@ -190,6 +228,7 @@ class RuntimeCore:
         self.measured = STOP
         self.tracker = make_tracker(cfg, grid)  # None when perception.tracking is off
         self._tracks: tuple[Track, ...] = ()
+        self._moving_beams: Optional[np.ndarray] = None
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
         self._last_scan_seq = -1
@@ -198,6 +237,8 @@ class RuntimeCore:
         self._open_job: Optional[PlanJob] = None
         self._goal: Optional[tuple[float, float]] = None
         self._mode = "idle"
+        self._failure = ""
+        self._now = 0.0
         self._events: list[str] = []
         x, y, th = cfg.mission.initial_pose
         self._reset_pending: Optional[SetPose] = SetPose(Pose2D(float(x), float(y), float(th)), rough=False)
@@ -212,7 +253,8 @@ class RuntimeCore:
     def compute_plan(self, job: PlanJob) -> PlanOutcome:
         """Run safe A* + key points for ``job``; thread-safe, pure. Never raises PlanningError."""
         try:
-            plan = self.global_planner.plan(job.start_xy, job.goal_xy, extra_obstacles_xy=job.obstacles_xy)
+            plan = self.global_planner.plan(job.start_xy, job.goal_xy, extra_obstacles_xy=job.obstacles_xy,
+                                            start_tolerance=job.start_tolerance)
         except PlanningError as exc:
             return PlanOutcome(job.job_id, None, str(exc), type(exc).__name__)
         return PlanOutcome(job.job_id, plan)
@@ -225,17 +267,20 @@ class RuntimeCore:
             return
         self._open_job = None
         if outcome.plan is not None:
-            self.planner.install_plan(outcome.plan)
-            self._mode = "driving"
+            self.planner.install_plan(outcome.plan, is_replan=job.reason != "goal")
+            if job.reason == "goal" or self._mode != "recovering":
+                self._mode = "driving"
             self._events.append(f"plan {outcome.job_id} installed ({job.reason})")
         elif job.reason == "goal":
             self._mode = "idle"
             self._goal = None
             self._set_goal_request(None)
             self.planner.cancel()
+            self._failure = f"goal rejected: {outcome.error}"
             self._events.append(f"goal rejected: {outcome.error}")
         else:
             # A failed replan keeps the current plan; the local planner keeps dodging.
+            self.planner.replan_failed(self._now)
             self._events.append(f"replan failed: {outcome.error}")
 
     @property
@@ -246,13 +291,20 @@ class RuntimeCore:
     def goal(self) -> Optional[tuple[float, float]]:
         return self._goal
 
+    @property
+    def failure(self) -> str:
+        """Why the last goal failed ("" when none did): rejected, or the recovery budget spent."""
+        return self._failure
+
     # ------------------------------------------------------------------ one tick
     def tick(self, inp: TickInputs) -> TickOutput:
         now = float(inp.now)
+        self._now = now
         estop = release = False
         for cmd in inp.commands:
             if isinstance(cmd, GoalRequest):
                 self._goal_pending = cmd
+                self._failure = ""
             elif isinstance(cmd, EStop):
                 estop = True
                 self._events.append(f"e-stop: {cmd.reason or 'command'}")
@@ -299,7 +351,10 @@ class RuntimeCore:
         if new_scan and estimate is not None and self.tracker is not None:
             # Tracking runs on each new scan, with the pose carried back to the scan's instant.
             at_scan = pose_at(estimate.pose, estimate.v, estimate.omega, inp.scan.stamp - estimate.stamp)
-            self._tracks = self.tracker.update(inp.scan, at_scan, inp.scan.stamp).tracks
+            tracked = self.tracker.update(inp.scan, at_scan, inp.scan.stamp)
+            self._tracks = tracked.tracks
+            self._moving_beams = tracked.beam_mask(moving_only=True)
+        perception = self._perception(now)
 
         plan_job: Optional[PlanJob] = None
         if self._goal_pending is not None and estimate is not None:
@@ -313,24 +368,39 @@ class RuntimeCore:
         diagnostics: Optional[LocalDiagnostics] = None
         planner_cmd = STOP
         if inp.scan is not None and estimate is not None:
-            result = self.planner.step(inp.scan, estimate.pose, now)
+            result = self.planner.step(inp.scan, estimate.pose, now, perception)
             planner_cmd = result.command
             diagnostics = result.diagnostics
             req = diagnostics.replan_request
             if req is not None and plan_job is None and self._open_job is None:
-                plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan")
+                plan_job = self._new_job(req.start_xy, req.goal_xy, req.obstacles_xy, req.reason or "replan",
+                                         REPLAN_START_TOLERANCE)
+            status = diagnostics.status
             # Heading, tight tolerance, speed caps and pause act on the planner's command here.
-            reached = diagnostics.status == "goal_reached" and self._mode == "driving"
+            reached = status == GOAL_REACHED and self._mode in ("driving", "recovering")
             shaped, finished = self.motion.step(planner_cmd, reached, estimate.pose)
             if reached and finished:
                 self._mode = "arrived"
                 self._events.append(f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
+            elif status == FAILED and self._mode in ("driving", "recovering"):
+                self._mode = "failed"
+                self._failure = diagnostics.failure
+                self._goal = None
+                self._set_goal_request(None)
+                self._open_job = None
+                self.planner.cancel()
+                self._events.append(f"goal failed: {diagnostics.failure}")
+            elif status == RECOVERING and self._mode == "driving":
+                self._mode = "recovering"
+                self._events.append(f"recovering ({diagnostics.recovery}): {diagnostics.recovery_reason}")
+            elif status != RECOVERING and self._mode == "recovering":
+                self._mode = "driving"
         else:
             shaped = planner_cmd
 
         gap = (stop_zone_gap(inp.scan, self.cfg.robot.radius, self.cfg.safety.lateral_margin)
                if inp.scan is not None else math.inf)
-        loc_lost = bool(getattr(self.estimator, "lost", False))
+        loc_lost = bool(self.estimator.lost)
         decision = self.safety.step(
             SafetyInputs(
                 now=now,
@@ -356,10 +426,7 @@ class RuntimeCore:
         wheels = wheel_speeds(command, self.cfg.drives.track_width, self.cfg.drives.wheel_radius, self.max_wheel)
         events = tuple(self._events)
         self._events.clear()
-        loc = {}
-        status = getattr(self.estimator, "status", None)
-        if callable(status):
-            loc = status().as_dict()
+        loc = self.estimator.status_dict()
         return TickOutput(
             now=now,
             pose=estimate,
@@ -380,12 +447,27 @@ class RuntimeCore:
         )
 
     # ------------------------------------------------------------------ helpers
-    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str) -> PlanJob:
+    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str, start_tolerance: float = 0.0) -> PlanJob:
         self._next_job += 1
         job = PlanJob(self._next_job, (float(start_xy[0]), float(start_xy[1])),
-                      (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason)
+                      (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason, start_tolerance)
         self._open_job = job
         return job
+
+    def _perception(self, now: float) -> Perception:
+        """The people the planner yields to: confirmed tracks that move (or already go faster
+        than PREDICT_SPEED while the tracker still weighs its moving flag), carried on from their
+        scan's instant to ``now`` at their velocity; and the beams of moving tracks, which are not
+        static obstacles."""
+        rows = []
+        for tr in self._tracks:
+            if tr.confirmed and (tr.moving or tr.speed > PREDICT_SPEED):
+                dt = max(now - tr.stamp, 0.0)
+                rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius))
+        if not rows and self._moving_beams is None:
+            return NO_PERCEPTION
+        people = np.array(rows, dtype=np.float64).reshape(-1, 5)
+        return Perception(people, self._moving_beams)
 
     def _set_goal_request(self, goal: Optional[GoalRequest]) -> None:
         self._goal_request = goal
@@ -395,8 +477,6 @@ class RuntimeCore:
         if self.tracker is not None:  # map-frame tracks do not survive a pose jump
             self.tracker.reset()
             self._tracks = ()
-        if isinstance(self.estimator, ScanMatchLocalizer):
-            self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
-        else:
-            self.estimator.reset(cmd.pose, odom.stamp)
+            self._moving_beams = None
+        self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
         self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")
