@@ -112,3 +112,20 @@ def test_no_collision_keeps_running_and_reports_clearance():
     x_max = res.track[:, 1].max()
     assert 3.8 < x_max < 3.8 + 0.5 * 0.05 + 1e-9
     assert res.summary.min_clearance_m == pytest.approx(5.0 - x_max - 0.25, abs=1e-9)
+
+
+def test_grid_distance_exact_far_from_sparse_obstacles_and_off_the_map():
+    # The ring search starts at a lower bound from the distance transform: points metres away
+    # from the few obstacles (and off the map) must still get the exact nearest square.
+    occ = np.zeros((200, 300), np.int8)
+    occ[20, 40] = occ[150, 260] = occ[100:103, 150] = 100
+    g = GridMap(occ, RES, 0.0, 0.0)
+    f = ClearanceField(World(g), 0.25)
+    rng = np.random.default_rng(2)
+    xy = rng.uniform([-3.0, -3.0], [18.0, 13.0], (400, 2))
+    j, i = np.nonzero(occ >= 65)
+    cx, cy = g.cell_to_world(i, j)
+    h = RES / 2
+    brute = np.array([np.hypot(np.maximum(np.abs(x - cx) - h, 0), np.maximum(np.abs(y - cy) - h, 0)).min()
+                      for x, y in xy])
+    np.testing.assert_allclose(f.grid_distance(xy), brute, atol=1e-12)

@@ -197,3 +197,47 @@ def test_lidar_feed_gives_the_mock_sick_order_ranges_at_the_pose_of_time_t():
     np.testing.assert_array_equal(r, ref.sick_ranges)
     assert r.shape == (541,) and feed.last.scan.stamp == 2.0
     assert r[270] == pytest.approx(9.95 - 3.0, abs=0.05)
+
+
+def test_culled_shape_casting_matches_the_full_reference_on_many_shapes():
+    # cast_world tests each box and disk only on the beams inside the angle it subtends and
+    # walks the grid with empty-space skipping; the beams x shapes reference must agree, for a
+    # mirrored (upside-down) fan, an unwrapped heading, short ranges and an uneven fan.
+    rng = np.random.default_rng(1)
+    occ = np.where(rng.random((200, 300)) < 0.003, 100, 0).astype(np.int8)
+    g = GridMap(occ, RES, -2.0, -1.0)
+    boxes = tuple(BoxObstacle((float(x), float(y)), (float(a), float(b)), float(t)) for x, y, a, b, t in
+                  zip(rng.uniform(-3, 15, 300), rng.uniform(-2, 10, 300), rng.uniform(0.05, 1.5, 300),
+                      rng.uniform(0.05, 1.5, 300), rng.uniform(-4, 4, 300)))
+    circles = tuple(CircleObstacle((float(x), float(y)), float(r)) for x, y, r in
+                    zip(rng.uniform(-3, 15, 200), rng.uniform(-2, 10, 200), rng.uniform(0.02, 1.0, 200)))
+    w = World(g, boxes, circles, (DynamicObstacle(0.3, ((0.0, 0.0), (10.0, 5.0)), 0.7, loop=True),))
+    model = LidarModel()
+    hits = 0
+    for trial in range(120):
+        x, y, t, yaw = rng.uniform(-3, 15), rng.uniform(-2, 10), rng.uniform(0, 30), rng.uniform(-10, 10)
+        angles = (yaw + model.sensor_angles, yaw - model.sensor_angles, rng.uniform(-7, 7, 300))[trial % 3]
+        rmax = (20.0, 3.0, 0.5)[trial % 4 % 3]
+        got = cast_world(w, x, y, angles, t, rmax)
+        ref = np.minimum(cast_grid_numpy(w, x, y, angles, rmax),
+                         np.minimum(cast_circles(w.circles_at(t), x, y, angles), cast_boxes(w.box_array(), x, y, angles)))
+        ref = np.where(ref <= rmax, ref, np.inf)
+        assert np.array_equal(np.isinf(got), np.isinf(ref)), trial
+        f = np.isfinite(got)
+        np.testing.assert_allclose(got[f], ref[f], atol=1e-9)
+        hits += int(f.sum())
+    assert hits > 10000
+
+
+def test_grid_walk_with_skipping_matches_the_plain_walk_in_a_warehouse():
+    from agv_runtime.devtools.maps.generate import warehouse
+
+    w = World(warehouse())
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-math.pi, math.pi, 2000)
+    for _ in range(5):
+        x, y = rng.uniform(1, 59), rng.uniform(1, 39)
+        d1 = cast_grid(w, x, y, angles, 20.0)
+        d2 = cast_grid_numpy(w, x, y, angles, 20.0)
+        assert np.array_equal(np.isinf(d1), np.isinf(d2))
+        np.testing.assert_allclose(d1[np.isfinite(d1)], d2[np.isfinite(d2)], atol=1e-9)

@@ -87,3 +87,21 @@ def test_wheel_saturation_keeps_curvature_and_accel_limit_ramps():
     s, _ = step_robot(RobotState(Pose2D(0, 0, 0)), 4.0, 4.0, 0.1, g, substeps=10)
     assert s.left_rad_s == pytest.approx(1.0)  # 10 rad/s^2 for 0.1 s
     assert s.pose.x == pytest.approx(sum(0.1 * k * 0.01 * 0.1 for k in range(1, 11)))
+
+
+def test_compiled_route_positions_equal_the_obstacles_own_bit_for_bit():
+    # The world evaluates every mover in one compiled call (ray casting and collision use it);
+    # it must give exactly DynamicObstacle.position, loops, waits, single waypoints and repeated
+    # waypoints included.
+    rng = np.random.default_rng(0)
+    dyn = []
+    for k in range(30):
+        n = int(rng.integers(1, 6))
+        wps = tuple((float(a), float(b)) for a, b in rng.uniform(-5, 5, (n, 2)))
+        if k % 7 == 0 and n > 1:
+            wps = wps + (wps[-1],)
+        dyn.append(DynamicObstacle(0.3, wps, float(rng.uniform(0, 2)), bool(rng.random() < 0.5), float(rng.uniform(0, 5))))
+    w = World(GridMap(np.zeros((10, 10), np.int8), 0.05, 0.0, 0.0), dynamic=tuple(dyn))
+    t = rng.uniform(0, 100, 500)
+    assert np.array_equal(w.dynamic_positions(t), np.stack([d.position(t) for d in dyn], axis=1))
+    assert np.array_equal(w.circles_at(7.5)[:, :2], np.stack([d.position(7.5) for d in dyn]))

@@ -7,9 +7,12 @@ N is at SICK angle ``-45 deg + k * 270 deg / (N - 1)``, i.e. robot-frame angle
 robot-frame CCW order; mounted upside down it is mirrored.
 
 The grid is cast exactly (every cell boundary crossed by the ray is tested, the result a DDA
-walk gives) with numpy over all beams at once: one (beams x crossings) array for the vertical
-cell boundaries and one for the horizontal ones. Disks and oriented boxes are intersected
-analytically. Units: metres, radians; map frame for poses.
+walk gives), compiled with numba, skipping empty space by the chessboard distance to the nearest
+obstacle cell (:meth:`World.skip_distance`); a plain-numpy reference (:func:`cast_grid_numpy`)
+holds it to account in the tests. Disks and oriented boxes are intersected analytically, each
+only on the beams inside the angle it subtends and only when it is within range (a broad phase
+that drops no hit), so a world with hundreds of unknown obstacles costs about what the grid
+does. Units: metres, radians; map frame for poses.
 """
 
 from __future__ import annotations
@@ -153,23 +156,33 @@ def cast_grid_numpy(world: World, x: float, y: float, angles: np.ndarray, max_ra
     return np.minimum(ux, uy) * res
 
 
-@njit(cache=True, nogil=True)
-def _dda_kernel(mask, gx, gy, cos_a, sin_a, umax):  # pragma: no cover - compiled
+@njit(cache=True, nogil=True, inline="always")
+def _dda_beam(mask, skip, gx, gy, dx, dy, umax):  # pragma: no cover - compiled
+    """First obstacle-cell boundary crossing (cells along the ray) from (gx, gy) in cell units,
+    direction (dx, dy) (unit vector); inf when none within ``umax``. Cells off the map are free;
+    a ray that is off the map and moving away from it stops there (it can never come back).
+
+    ``skip`` [ny, nx] (int, may be 0 x 0 for none): the chessboard distance from each free cell
+    to the nearest obstacle cell. No point of cell c is nearer than skip[c] - 1 cells to any
+    obstacle cell, so on entering such a cell the walk jumps that far along the ray and restarts
+    there (empty-space skipping); the result is the same crossing a plain walk finds."""
     ny, nx = mask.shape
-    n = cos_a.shape[0]
-    out = np.empty(n)
-    for b in range(n):
-        dx = cos_a[b]
-        dy = sin_a[b]
-        i = int(math.floor(gx))
-        j = int(math.floor(gy))
+    use_skip = skip.shape[0] == ny and skip.shape[1] == nx
+    base = 0.0
+    x0 = gx
+    y0 = gy
+    while True:
+        i = int(math.floor(x0))
+        j = int(math.floor(y0))
+        if base > 0.0 and 0 <= i < nx and 0 <= j < ny and mask[j, i]:
+            return base
         if dx > 0:
             step_i = 1
-            t_x = (i + 1 - gx) / dx
+            t_x = base + (i + 1 - x0) / dx
             dt_x = 1.0 / dx
         elif dx < 0:
             step_i = -1
-            t_x = (i - gx) / dx
+            t_x = base + (i - x0) / dx
             dt_x = -1.0 / dx
         else:
             step_i = 0
@@ -177,17 +190,17 @@ def _dda_kernel(mask, gx, gy, cos_a, sin_a, umax):  # pragma: no cover - compile
             dt_x = np.inf
         if dy > 0:
             step_j = 1
-            t_y = (j + 1 - gy) / dy
+            t_y = base + (j + 1 - y0) / dy
             dt_y = 1.0 / dy
         elif dy < 0:
             step_j = -1
-            t_y = (j - gy) / dy
+            t_y = base + (j - y0) / dy
             dt_y = -1.0 / dy
         else:
             step_j = 0
             t_y = np.inf
             dt_y = np.inf
-        hit = np.inf
+        jumped = False
         while True:
             if t_x < t_y:
                 u = t_x
@@ -198,12 +211,152 @@ def _dda_kernel(mask, gx, gy, cos_a, sin_a, umax):  # pragma: no cover - compile
                 j += step_j
                 t_y += dt_y
             if u > umax:
-                break
+                return np.inf
             if 0 <= i < nx and 0 <= j < ny:
                 if mask[j, i]:
-                    hit = u
-                    break
-        out[b] = hit
+                    return u
+                if use_skip:
+                    k = skip[j, i]
+                    if k >= 4:
+                        base = u + (k - 1) - 1e-9
+                        if base > umax:
+                            return np.inf
+                        x0 = gx + dx * base
+                        y0 = gy + dy * base
+                        jumped = True
+                        break
+            elif ((i < 0 and step_i <= 0) or (i >= nx and step_i >= 0)
+                  or (j < 0 and step_j <= 0) or (j >= ny and step_j >= 0)):
+                return np.inf
+        if not jumped:
+            return np.inf
+
+
+@njit(cache=True, nogil=True)
+def _dda_kernel(mask, skip, gx, gy, cos_a, sin_a, umax):  # pragma: no cover - compiled
+    n = cos_a.shape[0]
+    out = np.empty(n)
+    for b in range(n):
+        out[b] = _dda_beam(mask, skip, gx, gy, cos_a[b], sin_a[b], umax)
+    return out
+
+
+@njit(cache=True, nogil=True, inline="always")
+def _beam_range(lo, hi, a0, inc, n, uniform):  # pragma: no cover - compiled
+    """Beam indices k (inclusive range, one beam of slack each side) whose angle a0 + k inc lies
+    in [lo, hi]; every beam when the fan is not uniform."""
+    if not uniform:
+        return 0, n - 1
+    if inc > 0:
+        k0 = math.ceil((lo - a0) / inc) - 1
+        k1 = math.floor((hi - a0) / inc) + 1
+    else:
+        k0 = math.ceil((hi - a0) / inc) - 1
+        k1 = math.floor((lo - a0) / inc) + 1
+    return max(int(k0), 0), min(int(k1), n - 1)
+
+
+@njit(cache=True, nogil=True)
+def _cast_scene(mask, skip, grid_inside, gx, gy, res, sx, sy, cos_a, sin_a, a0, inc, uniform, boxes, circles,
+                rmax):  # pragma: no cover - compiled
+    """Noise-free ranges (m; inf = nothing within ``rmax``) of every beam against the grid, the
+    disks ``circles`` (M, 3) and the oriented boxes ``boxes`` (K, 5) [cx, cy, hw, hh, yaw].
+
+    Shapes first, each only on the beams inside the angle it subtends (broad phase: exact, with
+    a beam of slack) and only when it is within range; then the grid walk of each beam stops at
+    the nearest shape hit. A sensor inside any obstacle sees 0 on every beam."""
+    n = cos_a.shape[0]
+    out = np.full(n, np.inf)
+    if grid_inside:
+        out[:] = 0.0
+        return out
+    two_pi = 2.0 * math.pi
+    mid = a0 + 0.5 * (n - 1) * inc  # bearings are taken within pi of the fan's centre
+    for m in range(circles.shape[0]):
+        cx, cy, r = circles[m, 0], circles[m, 1], circles[m, 2]
+        fx = sx - cx
+        fy = sy - cy
+        cc = fx * fx + fy * fy - r * r
+        if cc <= 0.0:
+            out[:] = 0.0
+            return out
+        dist = math.sqrt(fx * fx + fy * fy)
+        if dist - r > rmax:
+            continue
+        half = math.asin(min(1.0, r / dist)) + 1e-9
+        bearing = math.atan2(-fy, -fx) - mid
+        bearing = mid + bearing - two_pi * math.floor((bearing + math.pi) / two_pi)
+        for shift in (-two_pi, 0.0, two_pi):
+            k0, k1 = _beam_range(bearing + shift - half, bearing + shift + half, a0, inc, n, uniform)
+            for k in range(k0, k1 + 1):
+                b = fx * cos_a[k] + fy * sin_a[k]
+                disc = b * b - cc
+                if disc >= 0.0:
+                    t = -b - math.sqrt(disc)
+                    if 0.0 <= t < out[k]:
+                        out[k] = t
+            if not uniform:
+                break
+    for m in range(boxes.shape[0]):
+        cx, cy, hw, hh, yaw = boxes[m, 0], boxes[m, 1], boxes[m, 2], boxes[m, 3], boxes[m, 4]
+        cyw, syw = math.cos(yaw), math.sin(yaw)
+        px, py = sx - cx, sy - cy
+        ox = cyw * px + syw * py  # sensor in the box frame
+        oy = -syw * px + cyw * py
+        if abs(ox) <= hw and abs(oy) <= hh:
+            out[:] = 0.0
+            return out
+        near = math.hypot(max(abs(ox) - hw, 0.0), max(abs(oy) - hh, 0.0))
+        if near > rmax:
+            continue
+        bearing = math.atan2(-py, -px) - mid
+        bearing = mid + bearing - two_pi * math.floor((bearing + math.pi) / two_pi)
+        lo = 0.0
+        hi = 0.0
+        for q in range(4):
+            ux = hw if q == 0 or q == 3 else -hw
+            uy = hh if q < 2 else -hh
+            qx = cx + cyw * ux - syw * uy - sx
+            qy = cy + syw * ux + cyw * uy - sy
+            off = math.atan2(qy, qx) - bearing
+            off = off - two_pi * math.floor((off + math.pi) / two_pi)
+            lo = min(lo, off)
+            hi = max(hi, off)
+        for shift in (-two_pi, 0.0, two_pi):
+            k0, k1 = _beam_range(bearing + shift + lo - 1e-9, bearing + shift + hi + 1e-9, a0, inc, n, uniform)
+            for k in range(k0, k1 + 1):
+                dxl = cyw * cos_a[k] + syw * sin_a[k]
+                dyl = -syw * cos_a[k] + cyw * sin_a[k]
+                if dxl != 0.0:
+                    t1 = (-hw - ox) / dxl
+                    t2 = (hw - ox) / dxl
+                    txmin, txmax = min(t1, t2), max(t1, t2)
+                elif abs(ox) <= hw:
+                    txmin, txmax = -np.inf, np.inf
+                else:
+                    continue
+                if dyl != 0.0:
+                    t1 = (-hh - oy) / dyl
+                    t2 = (hh - oy) / dyl
+                    tymin, tymax = min(t1, t2), max(t1, t2)
+                elif abs(oy) <= hh:
+                    tymin, tymax = -np.inf, np.inf
+                else:
+                    continue
+                tmin = max(txmin, tymin, 0.0)
+                tmax = min(txmax, tymax)
+                if tmax >= tmin and tmin < out[k]:
+                    out[k] = tmin
+            if not uniform:
+                break
+    inv = 1.0 / res
+    for k in range(n):
+        lim = min(out[k], rmax)
+        u = _dda_beam(mask, skip, gx, gy, cos_a[k], sin_a[k], lim * inv)
+        if u * res < out[k]:
+            out[k] = u * res
+        if out[k] > rmax:
+            out[k] = np.inf
     return out
 
 
@@ -222,7 +375,7 @@ def cast_grid(world: World, x: float, y: float, angles: np.ndarray, max_range: f
     angles = np.asarray(angles, dtype=np.float64)
     if 0 <= i0 < g.width and 0 <= j0 < g.height and mask[j0, i0]:
         return np.zeros(angles.shape)
-    return _dda_kernel(mask, gx, gy, np.cos(angles), np.sin(angles), max_range / res) * res
+    return _dda_kernel(mask, world.skip_distance(), gx, gy, np.cos(angles), np.sin(angles), max_range / res) * res
 
 
 def cast_circles(circles: np.ndarray, x: float, y: float, angles: np.ndarray) -> np.ndarray:
@@ -274,13 +427,25 @@ def cast_boxes(boxes: np.ndarray, x: float, y: float, angles: np.ndarray) -> np.
 def cast_world(world: World, x: float, y: float, angles: np.ndarray, t: float, max_range: float) -> np.ndarray:
     """Noise-free distance (m) along map-frame ``angles`` from (x, y) at simulated time ``t``.
 
-    inf where nothing is hit within ``max_range``.
+    inf where nothing is hit within ``max_range``. One compiled call (``_cast_scene``): the
+    static and dynamic disks and the boxes, each tested exactly on the beams inside the angle
+    it subtends when the fan is evenly spaced (as every scan is), then the exact grid walk up to
+    the nearest shape. The same distances as :func:`cast_grid`, :func:`cast_circles` and
+    :func:`cast_boxes` combined (to rounding), without their beams x shapes arrays.
     """
-    angles = np.asarray(angles, dtype=np.float64)
-    d = cast_grid(world, x, y, angles, max_range)
-    d = np.minimum(d, cast_circles(world.circles_at(t), x, y, angles))
-    d = np.minimum(d, cast_boxes(world.box_array(), x, y, angles))
-    return np.where(d <= max_range, d, np.inf)
+    angles = np.ascontiguousarray(angles, dtype=np.float64)
+    n = angles.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    g = world.grid
+    res = g.resolution
+    gx, gy = (x - g.origin_x) / res, (y - g.origin_y) / res
+    i0, j0 = math.floor(gx), math.floor(gy)
+    inside = bool(0 <= i0 < g.width and 0 <= j0 < g.height and world.mask[j0, i0])
+    inc = float(angles[1] - angles[0]) if n > 1 else 1.0
+    uniform = bool(n > 1 and inc != 0.0 and np.all(np.abs(np.diff(angles) - inc) <= 1e-9))
+    return _cast_scene(world.mask, world.skip_distance(), inside, gx, gy, res, float(x), float(y), np.cos(angles), np.sin(angles),
+                       float(angles[0]), inc, uniform, world.box_array(), world.circles_at(t), float(max_range))
 
 
 def simulate_scan(world: World, pose: Pose2D, t: float, model: LidarModel, rng: np.random.Generator) -> SimScan:

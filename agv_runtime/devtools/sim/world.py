@@ -10,8 +10,44 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from agv_runtime.planning.grid_map import GridMap
+
+
+@njit(cache=True, nogil=True)
+def _route_positions(pts, cum, counts, speed, start, loop, times):  # pragma: no cover - compiled
+    """(T, D, 2) centres of D route-following disks at ``times`` (T,): the arithmetic of
+    :meth:`DynamicObstacle.position` on routes packed into (D, P, 2) points and (D, P)
+    cumulative lengths (``counts`` valid rows each, the loop's closing point included)."""
+    nt = times.shape[0]
+    nd = counts.shape[0]
+    out = np.empty((nt, nd, 2))
+    for d in range(nd):
+        m = counts[d]
+        total = cum[d, m - 1]
+        for q in range(nt):
+            if total <= 0.0:
+                out[q, d, 0] = pts[d, 0, 0]
+                out[q, d, 1] = pts[d, 0, 1]
+                continue
+            s = max(times[q] - start[d], 0.0) * speed[d]
+            if loop[d]:
+                s = np.mod(s, total)
+            elif s > total:
+                s = total
+            # searchsorted(cum, s, side="right") - 1, clipped to [0, m - 2]
+            k = 0
+            while k + 1 < m and cum[d, k + 1] <= s:
+                k += 1
+            if k > m - 2:
+                k = m - 2
+            seg = cum[d, k + 1] - cum[d, k]
+            frac = (s - cum[d, k]) / seg if seg > 0 else 0.0
+            for a in range(2):
+                p0 = pts[d, k, a]
+                out[q, d, a] = p0 + (pts[d, k + 1, a] - p0) * frac
+    return out
 
 
 @dataclass(frozen=True)
@@ -102,6 +138,8 @@ class World:
     unknown_is_obstacle: bool = True
     _mask: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
     _boxes: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    _routes: tuple = field(default=None, repr=False)  # type: ignore[assignment]
+    _static_circles: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_mask", self.grid.obstacle_mask(self.unknown_is_obstacle))
@@ -110,31 +148,94 @@ class World:
             dtype=np.float64,
         ).reshape(-1, 5)
         object.__setattr__(self, "_boxes", arr)
+        circ = np.array([(c.center[0], c.center[1], c.radius) for c in self.circles], dtype=np.float64)
+        object.__setattr__(self, "_static_circles", circ.reshape(-1, 3))
+        object.__setattr__(self, "_routes", _pack_routes(self.dynamic))
 
     @property
     def mask(self) -> np.ndarray:
         """bool [ny, nx]: True where the map cell is an obstacle (read-only by convention)."""
         return self._mask
 
+    def skip_distance(self) -> np.ndarray:
+        """int32 [ny, nx]: chessboard distance (cells) from each free cell to the nearest obstacle
+        cell (0 on obstacles; huge on a map without any), for the ray caster's empty-space
+        skipping. Computed on first use."""
+        skip = self.__dict__.get("_skip")
+        if skip is None:
+            from scipy import ndimage
+
+            if self._mask.any():
+                skip = ndimage.distance_transform_cdt(~self._mask, metric="chessboard").astype(np.int32)
+            else:
+                skip = np.full(self._mask.shape, np.iinfo(np.int32).max // 4, dtype=np.int32)
+            object.__setattr__(self, "_skip", skip)
+        return skip
+
+    def box_trig(self) -> np.ndarray:
+        """(K, 2) cos and sin of each box's yaw."""
+        trig = self.__dict__.get("_box_trig")
+        if trig is None:
+            trig = np.ascontiguousarray(np.column_stack([np.cos(self._boxes[:, 4]), np.sin(self._boxes[:, 4])]))
+            object.__setattr__(self, "_box_trig", trig)
+        return trig
+
     def box_array(self) -> np.ndarray:
         """(K, 5) boxes as [cx, cy, half_w, half_h, yaw] (m, rad)."""
         return self._boxes
 
+    def circle_array(self) -> np.ndarray:
+        """(M, 3) static disks [x, y, r] (m)."""
+        return self._static_circles
+
     def circles_at(self, t: float) -> np.ndarray:
         """(M, 3) disks [x, y, r] (m) present at simulated time ``t``: static, then dynamic."""
-        rows = [(c.center[0], c.center[1], c.radius) for c in self.circles]
-        for d in self.dynamic:
-            p = d.position(t)
-            rows.append((float(p[0]), float(p[1]), d.radius))
-        return np.array(rows, dtype=np.float64).reshape(-1, 3)
+        if not self.dynamic:
+            return self._static_circles
+        pos = self.dynamic_positions(np.array([float(t)]))[0]
+        dyn = np.column_stack([pos, self._routes[-1]])
+        return np.vstack([self._static_circles, dyn])
 
     def dynamic_positions(self, times: np.ndarray) -> np.ndarray:
         """(len(times), D, 2) centres of the dynamic obstacles at each time (m)."""
-        times = np.asarray(times, dtype=np.float64).reshape(-1)
+        times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
         if not self.dynamic:
             return np.zeros((times.size, 0, 2))
-        return np.stack([d.position(times) for d in self.dynamic], axis=1)
+        return _route_positions(*self._routes[:-1], times)
+
+    def dynamic_radii(self) -> np.ndarray:
+        """(D,) radii of the dynamic obstacles (m)."""
+        return self._routes[-1]
 
     def max_obstacle_speed(self) -> float:
         """Fastest dynamic obstacle (m/s), for choosing collision sub-steps."""
         return max((d.speed for d in self.dynamic), default=0.0)
+
+
+def _pack_routes(dynamic) -> tuple:
+    """The dynamic obstacles' routes as the arrays :func:`_route_positions` takes, plus radii."""
+    d = len(dynamic)
+    m = max((o._pts.shape[0] for o in dynamic), default=1)
+    pts = np.zeros((d, m, 2))
+    cum = np.zeros((d, m))
+    counts = np.zeros(d, dtype=np.int64)
+    for k, o in enumerate(dynamic):
+        n = o._pts.shape[0]
+        pts[k, :n] = o._pts
+        cum[k, :n] = o._cum
+        counts[k] = n
+    if d and counts.min() < 2:
+        # A single waypoint: a second identical point keeps the segment arithmetic uniform.
+        for k in np.nonzero(counts < 2)[0]:
+            if m < 2:
+                pts = np.concatenate([pts, pts], axis=1)
+                cum = np.concatenate([cum, cum], axis=1)
+                m = 2
+            pts[k, 1] = pts[k, 0]
+            cum[k, 1] = cum[k, 0]
+            counts[k] = 2
+    speed = np.array([o.speed for o in dynamic], dtype=np.float64)
+    start = np.array([o.start_time for o in dynamic], dtype=np.float64)
+    loop = np.array([o.loop and o._pts.shape[0] > 1 for o in dynamic], dtype=np.bool_)
+    radii = np.array([o.radius for o in dynamic], dtype=np.float64)
+    return pts, cum, counts, speed, start, loop, radii
