@@ -168,7 +168,7 @@ def test_cli_sim_fast_json_contract(tmp_path):
     assert rc == 0 and err == ""  # --json: nothing but the object
     summary = json.loads(out)
     assert list(summary) == ["reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
-                             "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
+                             "tick_ms_p50", "tick_ms_p99", "replans", "stop_events", "collision_moving"]
     assert summary["reached"] is True and summary["collision"] is False and summary["ticks"] > 0
     # The pallet is passed with the planner's own margin: no protective stop on the way.
     assert summary["stop_events"] == 0 and summary["min_clearance_m"] > 0.1

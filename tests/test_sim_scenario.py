@@ -136,9 +136,12 @@ def test_bad_config_override_is_reported_on_the_set_key(tmp_path):
 def test_summary_json_has_the_issue_fields_in_order():
     s = SimSummary(True, False, 12.5, 20.1, math.inf, 250, 0.1, 0.3, 1, 0)
     d = s.to_json()
+    # The issue-7 keys in their order, then the keys added since (never renamed).
     assert list(d) == ["reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
-                       "tick_ms_p50", "tick_ms_p99", "replans", "stop_events"]
-    assert d["min_clearance_m"] is None
+                       "tick_ms_p50", "tick_ms_p99", "replans", "stop_events", "collision_moving"]
+    assert d["min_clearance_m"] is None and d["collision_moving"] is None
+    assert SimSummary(False, True, 3.0, 1.0, -0.01, 60, 0.1, 0.3, 0, 1,
+                      extra={"collision_moving": True}).to_json()["collision_moving"] is True
     json.dumps(d, allow_nan=False)
 
 

@@ -18,6 +18,7 @@ import numpy as np
 
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
+from agv_runtime.devtools.sim.contact import ContactInfo, body_speeds, hit_kind
 from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, body_to_wheels, step_robot
@@ -60,7 +61,8 @@ class FastSettings:
 class FastResult:
     """The summary plus the recorded run: tick times (s), poses at the ticks [x, y, theta],
     commands [v, omega], the densely sampled ``track`` [t, x, y, theta] (all sub-steps), the
-    times the goals were reached, and where the first contact happened (if any)."""
+    times the goals were reached, and where the first contact happened (if any): ``contact``
+    (t, x, y) and ``contact_info`` (speeds at the contact, what was hit; see sim.contact)."""
 
     summary: SimSummary
     times: np.ndarray
@@ -69,6 +71,7 @@ class FastResult:
     track: np.ndarray
     goal_times: list[float] = field(default_factory=list)
     contact: Optional[tuple[float, float, float]] = None  # (t, x, y)
+    contact_info: Optional[ContactInfo] = None
 
 
 class _Plant:
@@ -84,18 +87,25 @@ class _Plant:
         first = check_motion(self.field, np.array([[start.x, start.y, start.theta]]), np.array([0.0]))
         self.min_clear = first.min_clearance
         self.contact: Optional[tuple[float, float, float]] = (0.0, start.x, start.y) if first.collided else None
+        self.contact_info: Optional[ContactInfo] = None
+        if first.collided:
+            self.contact_info = ContactInfo(0.0, start.x, start.y, 0.0, 0.0, (0.0, 0.0), 0.0, 0.0, (0.0, 0.0),
+                                            hit_kind(self.field, (start.x, start.y), 0.0))
         self.track = [np.array([[0.0, start.x, start.y, start.theta]])]
         self.path_len = 0.0
 
-    def advance(self, left: float, right: float, t0: float, dt: float) -> None:
+    def advance(self, left: float, right: float, t0: float, dt: float,
+                command: Optional[VelocityCommand] = None) -> None:
         """Drive for ``dt`` (s) from simulated time ``t0`` with wheel speeds (rad/s), in enough
-        sub-steps that robot and obstacles move at most ``sample_step_m`` between checks."""
+        sub-steps that robot and obstacles move at most ``sample_step_m`` between checks.
+        ``command``: the body command behind the wheel speeds, recorded at a first contact."""
         st, drive = self.settings, self.settings.drive
         state = self.state
         wheel_peak = max(abs(left), abs(right), abs(state.left_rad_s), abs(state.right_rad_s))
         travel = (wheel_peak * drive.wheel_radius + self.obstacle_speed) * dt
         n = min(st.max_substeps, max(1, math.ceil(travel / st.sample_step_m)))
-        self.state, sub = step_robot(state, left, right, dt, drive, substeps=n)
+        held = np.empty((n, 2))
+        self.state, sub = step_robot(state, left, right, dt, drive, substeps=n, wheels_out=held)
         sub_t = t0 + dt * np.arange(1, n + 1) / n
         chk = check_motion(self.field, sub[1:], sub_t)
         self.min_clear = min(self.min_clear, chk.min_clearance)
@@ -103,8 +113,18 @@ class _Plant:
         self.path_len += float(np.hypot(seg[:, 0], seg[:, 1]).sum())
         self.track.append(np.column_stack([sub_t, sub[1:]]))
         if chk.collided and self.contact is None:
-            c = sub[1 + chk.first_contact_index]
+            k = chk.first_contact_index
+            c = sub[1 + k]
             self.contact = (chk.first_contact_time, float(c[0]), float(c[1]))
+            wl, wr = float(held[k, 0]), float(held[k, 1])
+            tv, tw = body_speeds(wl, wr, drive.wheel_radius, drive.track_width)
+            if command is None:
+                command = VelocityCommand(*body_speeds(left, right, drive.wheel_radius, drive.track_width))
+            self.contact_info = ContactInfo(
+                t=float(chk.first_contact_time), x=float(c[0]), y=float(c[1]), true_v=tv, true_omega=tw,
+                true_wheels=(wl, wr), cmd_v=float(command.v), cmd_omega=float(command.omega),
+                cmd_wheels=(float(left), float(right)), hit=hit_kind(self.field, (float(c[0]), float(c[1])),
+                                                                     float(chk.first_contact_time)))
 
 
 def run_fast(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], controller: Controller,
@@ -150,7 +170,7 @@ def run_fast(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         cmd = controller(sim.scan, pose, t)
         tick_ms.append((time.perf_counter() - t0) * 1e3)
         left, right = settings.to_wheels(cmd, drive)
-        plant.advance(left, right, t, T)
+        plant.advance(left, right, t, T, cmd)
         times.append(t)
         poses.append((pose.x, pose.y, pose.theta))
         cmds.append((cmd.v, cmd.omega))
@@ -171,7 +191,7 @@ def run_fast(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         tick_ms_p99=float(np.percentile(ms, 99)),
         replans=int(getattr(controller, "replans", 0)),
         stop_events=int(getattr(controller, "stop_events", 0)),
-        extra={"goals_reached": len(goal_times)},
+        extra={"goals_reached": len(goal_times), **collision_extra(plant.contact_info)},
     )
     return FastResult(
         summary=summary,
@@ -181,7 +201,16 @@ def run_fast(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         track=np.vstack(plant.track),
         goal_times=goal_times,
         contact=contact,
+        contact_info=plant.contact_info,
     )
+
+
+def collision_extra(info: Optional[ContactInfo]) -> dict:
+    """SimSummary.extra keys of the collision split: ``collision_moving`` (None without a
+    contact) and ``contact`` (ContactInfo.as_dict(), None without one)."""
+    if info is None:
+        return {"collision_moving": None, "contact": None}
+    return {"collision_moving": info.moving, "contact": info.as_dict()}
 
 
 def settings_for(scn: Scenario, cfg=None, seed: int = 0, **kw) -> FastSettings:
@@ -335,6 +364,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     plan_ms: list[float] = []
     n_ticks = int(math.floor(time_limit / T + 1e-9))
     end = "time_limit"
+    failure = ""
     next_progress = 0.0
     k = 0
     while True:
@@ -390,7 +420,8 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
             settings.progress(Progress(t, goal_idx, true_dist, out.command.v, out.command.omega,
                                        out.safety.health.value, out.mode))
             next_progress = t + settings.progress_every
-        if awaiting and out.mode == "arrived":
+        mode = _mode_name(out.mode)
+        if awaiting and mode == "arrived":
             awaiting = False
             if true_dist >= arrive_tol:
                 end = "wrong_arrival"
@@ -403,8 +434,14 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
                 break
             commands = [GoalRequest(float(goals[goal_idx][0]), float(goals[goal_idx][1]), "sim")]
             awaiting = True
-        elif out.mode == "idle" and awaiting and k > 0 and core.open_job is None and core.goal is None:
+        elif mode == "idle" and awaiting and k > 0 and core.open_job is None and core.goal is None:
             end = "goal_rejected"
+            failure = _failure_reason(out, events, "goal rejected:")
+            break
+        elif mode == "failed" and awaiting:
+            # The runtime gave the goal up (a recovery budget ran out): pass its reason on.
+            end = "failed"
+            failure = _failure_reason(out, events, "")
             break
         if k >= n_ticks:
             break
@@ -413,11 +450,11 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
         left, right = out.wheels
         s_next = scan_index(t + T) / f
         if t + 1e-12 < s_next < t + T - 1e-9:
-            plant.advance(left, right, t, s_next - t)
+            plant.advance(left, right, t, s_next - t, out.command)
             pending_scan_pose = plant.state.pose
-            plant.advance(left, right, s_next, t + T - s_next)
+            plant.advance(left, right, s_next, t + T - s_next, out.command)
         else:
-            plant.advance(left, right, t, T)
+            plant.advance(left, right, t, T, out.command)
             pending_scan_pose = plant.state.pose if s_next > t + 1e-12 else None
         k += 1
 
@@ -430,7 +467,8 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     extra = {"planner": settings.planner, "end": end, "goals_reached": len(goal_times),
              "localization": cfg.localization.method, **pose_error_stats(P, E),
              "stop_reason_ticks": dict(sorted(reason_ticks.items())),
-             "plan_ms_max": max(plan_ms, default=0.0), "slip_events": corrupt.slip_events}
+             "plan_ms_max": max(plan_ms, default=0.0), "slip_events": corrupt.slip_events,
+             "failure_reason": failure, **collision_extra(plant.contact_info)}
     summary = SimSummary(
         reached=reached and contact is None,
         collision=contact is not None,
@@ -447,10 +485,29 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     return CoreResult(
         summary=summary, times=np.asarray(times, dtype=np.float64), poses=P,
         commands=np.asarray(cmds, dtype=np.float64).reshape(-1, 2), track=np.vstack(plant.track),
-        goal_times=goal_times, contact=contact, estimates=E,
+        goal_times=goal_times, contact=contact, contact_info=plant.contact_info, estimates=E,
         wheels=np.asarray(wheels, dtype=np.float64).reshape(-1, 2), health=health, status=status,
         plans=plans, events=events, end=end, scan_stamps=np.asarray(stamps, dtype=np.float64),
     )
+
+
+def _mode_name(mode) -> str:
+    """The core's mode as text (a str, or an enum whose value is the text)."""
+    return str(getattr(mode, "value", mode))
+
+
+def _failure_reason(out, events: list, prefix: str) -> str:
+    """Why the core gave a goal up: its own reason field when it has one (``failure_reason`` on
+    the tick output or its diagnostics), else the newest event (with ``prefix`` cut off)."""
+    for holder in (out, getattr(out, "diagnostics", None)):
+        reason = getattr(holder, "failure_reason", None)
+        if reason:
+            return str(getattr(reason, "value", reason))
+    for _, text in reversed(events):
+        text = str(text)
+        if text.startswith(prefix):
+            return text[len(prefix):].strip()
+    return ""
 
 
 def odometry_params(cfg) -> OdometryNoiseParams:

@@ -43,6 +43,7 @@ from agv_runtime.config import Config
 from agv_runtime.shipped import default_sim_config
 from agv_runtime.types import Pose2D
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
+from agv_runtime.devtools.sim.contact import MOVING_SPEED
 from agv_runtime.devtools.sim.fast import CoreSettings, Progress
 from agv_runtime.devtools.sim.feed import LidarFeed
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
@@ -347,7 +348,8 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         tick_ms_p99=float(comp["p99"] or 0.0),
         replans=int(app.counters.replans),
         stop_events=int(app.counters.stop_events),
-        extra={"goals_reached": len(goal_times), "can_mode": can_mode, "overruns": stats["overruns"],
+        extra={"goals_reached": len(goal_times), "collision_moving": truth.get("collision_moving"),
+               "can_mode": can_mode, "overruns": stats["overruns"],
                "jitter_ms_p99": stats["jitter_ms"]["p99"], "scan_age_ms_p99": stats["scan_age_ms"]["p99"],
                "recorder_dropped": app.recorder.status.dropped if app.recorder else 0},
     )
@@ -408,6 +410,10 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
             if chk.collided:
                 c = sub[1 + chk.first_contact_index]
                 contact = (chk.first_contact_time, float(c[0]), float(c[1]))
+                rep = ticks["last"]
+                cmd_v = 0.0 if rep is None else float(rep.output.command.v)
+                true_v = 0.5 * geom.wheel_radius * (state.left_rad_s + state.right_rad_s)
+                truth["collision_moving"] = abs(true_v) > MOVING_SPEED or abs(cmd_v) > MOVING_SPEED
                 break
             gx, gy = scn.goals[goal_idx]
             dist = math.hypot(gx - state.pose.x, gy - state.pose.y)

@@ -58,13 +58,14 @@ def _approach(current: float, target: float, max_delta: float) -> float:
 
 
 def step_robot(state: RobotState, left_cmd: float, right_cmd: float, dt: float, geom: DriveGeometry,
-               substeps: int = 1) -> tuple[RobotState, np.ndarray]:
+               substeps: int = 1, wheels_out: np.ndarray | None = None) -> tuple[RobotState, np.ndarray]:
     """Advance ``state`` by ``dt`` (s) with commanded wheel speeds (rad/s).
 
     The interval is cut into ``substeps`` equal parts; in each, wheel speeds first move toward
     the command by at most ``max_wheel_accel * dt/substeps`` and then hold, so every part is an
     exact constant-curvature arc (integrate_wheel_travel). Returns the new state and the
     (substeps + 1, 3) poses [x, y, theta] at the sub-step boundaries, first = the start pose.
+    ``wheels_out`` (substeps, 2), if given, receives the wheel speeds (rad/s) held in each part.
     """
     substeps = max(1, int(substeps))
     h = dt / substeps
@@ -78,6 +79,9 @@ def step_robot(state: RobotState, left_cmd: float, right_cmd: float, dt: float, 
     poses[0] = (pose.x, pose.y, pose.theta)
     for k in range(substeps):
         wl, wr = _approach(wl, lc, dmax), _approach(wr, rc, dmax)
+        if wheels_out is not None:
+            wheels_out[k, 0] = wl
+            wheels_out[k, 1] = wr
         pose = integrate_wheel_travel(pose, wl * h * geom.wheel_radius, wr * h * geom.wheel_radius, geom.track_width)
         ql += wl * h
         qr += wr * h

@@ -315,6 +315,9 @@ class SimSummary:
     seen (negative = overlap); ticks: control periods run; tick_ms_p50/p99: wall-clock compute
     time of the controller per tick (the only figures that are not deterministic); replans:
     global replans the controller made; stop_events: times the safety layer forced a stop.
+    ``to_json`` adds ``collision_moving`` from ``extra`` (issue 12): at the first contact, was
+    the robot moving (true or commanded linear speed above 0.02 m/s, see sim.contact), null
+    without a collision or where the runner does not tell.
     """
 
     reached: bool
@@ -331,6 +334,7 @@ class SimSummary:
 
     JSON_KEYS = ("reached", "collision", "time_s", "path_length_m", "min_clearance_m", "ticks",
                  "tick_ms_p50", "tick_ms_p99", "replans", "stop_events")
+    EXTRA_JSON_KEYS = ("collision_moving",)  # added after the issue-7 keys, read from ``extra``
 
     def to_json(self) -> dict:
         """The issue's JSON object (finite floats; an infinite clearance becomes null)."""
@@ -340,4 +344,6 @@ class SimSummary:
             if isinstance(v, float) and not math.isfinite(v):
                 v = None
             out[k] = v
+        for k in self.EXTRA_JSON_KEYS:
+            out[k] = (self.extra or {}).get(k)
         return out
