@@ -203,3 +203,71 @@ def test_astar_pursuit_plugs_into_the_global_planner():
     assert res.summary.reached and not res.summary.collision and len(res.goal_times) == 2
     blind = run_scenario_fast(scn, grid, AStarPursuit(planner.plan), settings_for(scn, cfg))
     assert blind.summary.collision  # the raw A* path runs through the unknown box
+
+
+# ------------------------------------------------------------------ obstacles against the map
+
+HALL = REPO / "config" / "scenarios" / "maps" / "hall.yaml"  # pillars 0.4 m at (6, 11), (12, 3.5), ...
+
+
+def hall_scenario(tmp_path, **extra):
+    from agv_runtime.devtools.sim.scenario import load_scenario_map
+
+    doc = {"map": str(HALL), "start": [2.0, 8.0, 0.0], "goal": [22.0, 8.0], "time_limit": 60, **extra}
+    p = tmp_path / "o.yaml"
+    p.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return p, (lambda: load_scenario_map(load_scenario(p)))
+
+
+@pytest.mark.parametrize("extra, key, where", [
+    ({"unknown_obstacles": [{"type": "box", "center": [6.0, 11.4], "size": [1.0, 0.6]}]},  # 0.1 m into it
+     "unknown_obstacles[0]", "overlaps a map obstacle at ("),
+    ({"unknown_obstacles": [{"type": "circle", "center": [3, 3], "radius": 0.2},
+                            {"type": "circle", "center": [12.0, 3.0], "radius": 0.4}]},
+     "unknown_obstacles[1]", "(12.00, 3.00)"),
+    ({"dynamic_obstacles": [{"radius": 0.3, "waypoints": [[6.0, 2.0], [6.0, 14.0]], "speed": 0.5, "loop": True}]},
+     "dynamic_obstacles[0].waypoints", "(6.00, 10.51)"),
+])
+def test_obstacles_and_routes_through_the_map_are_one_error_naming_the_key(tmp_path, extra, key, where):
+    p, load = hall_scenario(tmp_path, **extra)
+    with pytest.raises(ScenarioError) as exc:
+        load()
+    msg = str(exc.value)
+    assert msg.startswith(f"{p}: {key}: ") and where in msg and "allow_overlap" in msg and "\n" not in msg
+
+
+def test_touching_is_fine_and_allow_overlap_opts_out_per_obstacle_or_for_the_scenario(tmp_path):
+    # A box flush with the pillar's face (x = 6.2) and a route that stops short of it load.
+    flush = {"type": "box", "center": [6.7, 11.0], "size": [1.0, 0.4]}
+    short = {"radius": 0.3, "waypoints": [[6.0, 2.0], [6.0, 10.49]], "speed": 0.5, "loop": True}
+    hall_scenario(tmp_path, unknown_obstacles=[flush], dynamic_obstacles=[short])[1]()
+    inside = {"type": "box", "center": [6.0, 11.0], "size": [0.3, 0.3]}
+    through = {"radius": 0.3, "waypoints": [[6.0, 2.0], [6.0, 14.0]], "speed": 0.5}
+    hall_scenario(tmp_path, unknown_obstacles=[{**inside, "allow_overlap": True}],
+                  dynamic_obstacles=[{**through, "allow_overlap": True}])[1]()
+    hall_scenario(tmp_path, allow_overlap=True, unknown_obstacles=[inside], dynamic_obstacles=[through])[1]()
+    with pytest.raises(ScenarioError, match=r"dynamic_obstacles\[0\]\.waypoints"):
+        hall_scenario(tmp_path, unknown_obstacles=[{**inside, "allow_overlap": True}], dynamic_obstacles=[through])[1]()
+    with pytest.raises(ScenarioError, match=r"allow_overlap: expected true or false"):
+        hall_scenario(tmp_path, allow_overlap="yes please")[1]()
+
+
+def test_the_shipped_scenarios_keep_their_obstacles_and_people_off_the_map():
+    from agv_runtime.devtools.sim.scenario import load_scenario_map, parse_scenario
+
+    for p in SUITE:
+        load_scenario_map(load_scenario(p))  # raises on an overlap
+    # The demo's person used to walk through the pillar at (26.3-26.7, 18.6-19.0).
+    raw = yaml.safe_load((REPO / "config" / "scenarios" / "demo.yaml").read_text())
+    raw["dynamic_obstacles"][0]["waypoints"] = [[26.6, 11.5], [26.6, 19.5]]
+    with pytest.raises(ScenarioError, match=r"demo.yaml: dynamic_obstacles\[0\]\.waypoints: .*\(26\.60, 18\.31\)"):
+        load_scenario_map(parse_scenario(raw, REPO / "config" / "scenarios" / "demo.yaml"))
+
+
+def test_agv_sim_refuses_an_overlapping_scenario_in_one_line(tmp_path, capsys):
+    from agv_runtime.cli import main
+
+    p, _ = hall_scenario(tmp_path, unknown_obstacles=[{"type": "box", "center": [6.0, 11.4], "size": [1.0, 0.6]}])
+    assert main(["sim", "--fast", "--scenario", str(p)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("agv sim: ") and "unknown_obstacles[0]: overlaps a map obstacle" in err and "\n" not in err

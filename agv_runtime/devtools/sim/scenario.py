@@ -16,6 +16,12 @@ Format (issue 7; keep it stable, documented in the README)::
     lidar: {frequency: 50, resolution: 0.5, noise_std: 0.01}
     odometry: {scale_std: 0.0, track_bias: 0.02, noise_std: 0.01, slip_rate: 0.2, slip_length: 0.3, slip_gain: 0.3}
     set: {planner.local.goal_tolerance: 0.2}   # config overrides, as --set
+    allow_overlap: false                        # true: obstacles may overlap the map (all of them)
+
+``allow_overlap: true`` may also be set on one obstacle (``{type: box, ..., allow_overlap: true}``).
+Without it, :func:`load_scenario_map` checks every unknown obstacle and every dynamic obstacle's
+whole route against the map's obstacle cells (sim.overlap) and reports the first overlap as a
+ScenarioError on that obstacle's key, with the point where it cuts into the map.
 
 ``odometry:`` (wheel slip and encoder noise, issue 8) is shorthand for ``set:`` of the
 ``sim.odometry.*`` config keys (see agv_runtime/config/sections/sim.py); ``lidar.frequency``
@@ -79,6 +85,12 @@ class Scenario:
     overrides: tuple[tuple[str, Any], ...] = ()
     description: str = ""
     odometry: tuple[tuple[str, float], ...] = ()
+    # The YAML key of each box, circle and dynamic obstacle (for messages), and the keys whose
+    # overlap with the map was declared intended (allow_overlap: true; "" = the whole scenario).
+    box_keys: tuple[str, ...] = ()
+    circle_keys: tuple[str, ...] = ()
+    dynamic_keys: tuple[str, ...] = ()
+    overlap_allowed: frozenset = frozenset()
 
     def config_arguments(self) -> list[str]:
         """Every config override the scenario implies, as ``--set`` strings, in the order they
@@ -103,7 +115,7 @@ class Scenario:
 
 
 TOP_KEYS = ("description", "map", "start", "goal", "goals", "time_limit", "unknown_obstacles",
-            "dynamic_obstacles", "lidar", "odometry", "set")
+            "dynamic_obstacles", "lidar", "odometry", "set", "allow_overlap")
 ODOMETRY_KEYS = ("scale_std", "track_bias", "noise_std", "slip_rate", "slip_length", "slip_gain")
 
 
@@ -208,30 +220,43 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
 
     boxes: list[BoxObstacle] = []
     circles: list[CircleObstacle] = []
+    box_keys: list[str] = []
+    circle_keys: list[str] = []
+    allowed: set[str] = set()
+    if r.boolean(raw.get("allow_overlap", False), "allow_overlap"):
+        allowed.add("")
     for k, ob in enumerate(r.items(raw.get("unknown_obstacles"), "unknown_obstacles")):
         key = f"unknown_obstacles[{k}]"
         if not isinstance(ob, dict) or "type" not in ob:
             r.fail(key, "expected a mapping with 'type: box' or 'type: circle'")
         kind = r.choice(ob["type"], f"{key}.type", ("box", "circle"))
+        if r.boolean(ob.get("allow_overlap", False), f"{key}.allow_overlap"):
+            allowed.add(key)
         if kind == "box":
-            r.mapping(ob, key, ("type", "center", "size", "yaw"), required=("center", "size"))
+            r.mapping(ob, key, ("type", "center", "size", "yaw", "allow_overlap"), required=("center", "size"))
+            box_keys.append(key)
             boxes.append(BoxObstacle(
                 r.vector(ob["center"], f"{key}.center", 2),
                 r.vector(ob["size"], f"{key}.size", 2, gt=0.0),
                 r.number(ob.get("yaw", 0.0), f"{key}.yaw"),
             ))
         else:
-            r.mapping(ob, key, ("type", "center", "radius"), required=("center", "radius"))
+            r.mapping(ob, key, ("type", "center", "radius", "allow_overlap"), required=("center", "radius"))
+            circle_keys.append(key)
             circles.append(CircleObstacle(
                 r.vector(ob["center"], f"{key}.center", 2),
                 r.number(ob["radius"], f"{key}.radius", gt=0.0),
             ))
 
     dynamic: list[DynamicObstacle] = []
+    dynamic_keys: list[str] = []
     for k, ob in enumerate(r.items(raw.get("dynamic_obstacles"), "dynamic_obstacles")):
         key = f"dynamic_obstacles[{k}]"
-        r.mapping(ob, key, ("type", "radius", "waypoints", "speed", "loop", "start_time"),
+        r.mapping(ob, key, ("type", "radius", "waypoints", "speed", "loop", "start_time", "allow_overlap"),
                   required=("radius", "waypoints", "speed"))
+        if r.boolean(ob.get("allow_overlap", False), f"{key}.allow_overlap"):
+            allowed.add(key)
+        dynamic_keys.append(key)
         r.choice(ob.get("type", "circle"), f"{key}.type", ("circle",))
         wps = r.items(ob["waypoints"], f"{key}.waypoints")
         if not wps:
@@ -278,6 +303,8 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
         path=path, map_path=map_path, start=Pose2D(sx, sy, sth), goals=goals, time_limit=time_limit,
         boxes=tuple(boxes), circles=tuple(circles), dynamic=tuple(dynamic), lidar=lidar,
         overrides=tuple(overrides), description=desc, odometry=tuple(odometry),
+        box_keys=tuple(box_keys), circle_keys=tuple(circle_keys), dynamic_keys=tuple(dynamic_keys),
+        overlap_allowed=frozenset(allowed),
     )
 
 
@@ -298,12 +325,44 @@ def scenario_config(scn: Scenario, config_path: str | Path | None = None, extra_
         raise
 
 
-def load_scenario_map(scn: Scenario):
+def load_scenario_map(scn: Scenario, check_overlap: bool = True):
     """The scenario's GridMap via agv_runtime.planning.map_io.load_map (the global-planner
-    issue's loader)."""
+    issue's loader); with ``check_overlap``, :func:`check_map_overlap` on it."""
     from agv_runtime.planning.map_io import load_map  # noqa: PLC0415 - lands with issue 2
 
-    return load_map(scn.map_path)
+    grid = load_map(scn.map_path)
+    if check_overlap:
+        check_map_overlap(scn, grid)
+    return grid
+
+
+def check_map_overlap(scn: Scenario, grid) -> None:
+    """ScenarioError on the first unknown obstacle, or dynamic obstacle anywhere on its route,
+    that cuts into the map's obstacles (sim.overlap), unless the scenario or that obstacle says
+    ``allow_overlap: true``."""
+    from agv_runtime.devtools.sim.overlap import route_overlaps, shape_overlaps
+
+    if "" in scn.overlap_allowed:
+        return
+    shapes = [*zip(scn.box_keys or [f"unknown_obstacles[box {k}]" for k in range(len(scn.boxes))], scn.boxes),
+              *zip(scn.circle_keys or [f"unknown_obstacles[circle {k}]" for k in range(len(scn.circles))],
+                   scn.circles)]
+    for key, shape in sorted(shapes, key=lambda kv: kv[0]):
+        if key in scn.overlap_allowed:
+            continue
+        hit = shape_overlaps(grid, shape)
+        if hit is not None:
+            raise ScenarioError(scn.path, key, f"overlaps a map obstacle at ({hit[0]:.2f}, {hit[1]:.2f}) "
+                                "(move it, or set allow_overlap: true if intended)")
+    keys = scn.dynamic_keys or [f"dynamic_obstacles[{k}]" for k in range(len(scn.dynamic))]
+    for key, ob in zip(keys, scn.dynamic):
+        if key in scn.overlap_allowed:
+            continue
+        hit = route_overlaps(grid, ob)
+        if hit is not None:
+            raise ScenarioError(scn.path, f"{key}.waypoints",
+                                f"the route walks through a map obstacle at ({hit[0]:.2f}, {hit[1]:.2f}) "
+                                "(move it, or set allow_overlap: true if intended)")
 
 
 @dataclass
