@@ -30,7 +30,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
     "mock-drive": ("agv_runtime.devtools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
     "sim": ("agv_runtime.devtools.sim.cli", "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
-    "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark: the scenario suite in fast mode, hybrid planner vs two baselines"),
+    "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark in fast mode, hybrid planner vs two baselines: the scenario suite, or generated worlds (--family)"),
     "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
 }
 

@@ -1,5 +1,7 @@
 """`agv bench sim`: LMS111 ray casting, clearance queries and fast-runner ticks on a 60 x 40 m
-warehouse-like map (1200 x 800 cells at 0.05 m) with shelves, boxes and moving disks."""
+warehouse-like map (1200 x 800 cells at 0.05 m) with shelves, boxes and moving disks, and
+(``clutter``) on bench-nav's map-less clutter world seed 0: an empty map and 160 unknown boxes
+seen only by the LiDAR, the case that made the simulator the bottleneck."""
 
 from __future__ import annotations
 
@@ -78,4 +80,42 @@ def run(args: argparse.Namespace) -> dict:
     wall = time.perf_counter() - t0
     out["fast_runner"] = {"ticks": res.summary.ticks, "ms_per_tick": wall * 1e3 / max(res.summary.ticks, 1),
                           "x_real_time": res.summary.ticks * 0.05 / wall}
+    out["clutter"] = clutter_case(args.scans, args.seed)
     return out
+
+
+def clutter_case(scans: int, seed: int) -> dict:
+    """Scan, clearance and fast-runner cost on the map-less clutter world (bench-nav seed 0)."""
+    from agv_runtime.devtools.worlds import generate_world
+
+    w = generate_world("clutter", 0)
+    world = w.world()
+    rng = np.random.default_rng(seed)
+    x0, x1 = w.start.x, w.goals[0][0]
+    y0, y1 = 0.6, w.grid.extent[3] - 0.6
+    poses = [Pose2D(float(x), float(y), float(a)) for x, y, a in
+             zip(rng.uniform(x0, x1, scans), rng.uniform(y0, y1, scans), rng.uniform(-math.pi, math.pi, scans))]
+    model = LidarModel(beams=541, noise_std=0.01)
+    simulate_scan(world, poses[0], 0.0, model, rng)
+    ms = []
+    for k, p in enumerate(poses):
+        t0 = time.perf_counter()
+        simulate_scan(world, p, 0.05 * k, model, rng)
+        ms.append((time.perf_counter() - t0) * 1e3)
+    field = ClearanceField(world, w.robot_radius)
+    xy = np.array([(p.x, p.y) for p in poses])
+    t0 = time.perf_counter()
+    for k in range(0, len(xy), 5):
+        field.clearance(xy[k:k + 5], 0.05 * k)
+    clear_us = (time.perf_counter() - t0) * 1e6 / len(xy)
+
+    class Weave:  # drives through the field and into its boxes: clearance near zero, contacts
+        def __call__(self, scan, pose, t):
+            return VelocityCommand(0.5, 0.6 * math.sin(0.5 * t))
+
+    t0 = time.perf_counter()
+    res = run_fast(world, w.start, [w.goals[0]], Weave(),
+                   FastSettings(period=0.05, robot_radius=w.robot_radius, lidar=model, stop_on_collision=False), 30.0)
+    wall = time.perf_counter() - t0
+    return {"boxes": len(w.boxes), "scan_541": _stats(np.asarray(ms)), "clearance_us_per_point": clear_us,
+            "fast_runner": {"ticks": res.summary.ticks, "ms_per_tick": wall * 1e3 / max(res.summary.ticks, 1)}}
