@@ -52,9 +52,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="world k of a family is seed S + k (default 0; >= 10000: held-out seeds)")
     parser.add_argument("--jobs", type=int, default=None, metavar="J",
                         help="worker processes (default: os.cpu_count())")
-    parser.add_argument("--baseline-worlds", type=int, default=DEFAULT_BASELINE_WORLDS, metavar="M",
-                        help=f"run the baselines only on the first M worlds of each family (default "
-                             f"{DEFAULT_BASELINE_WORLDS}; -1: all)")
+    parser.add_argument("--baseline-worlds", type=int, default=None, metavar="M",
+                        help=f"run the baselines only on the first M worlds of each family (-1: all; default "
+                             f"{DEFAULT_BASELINE_WORLDS} when the hybrid planner runs too, else all)")
     parser.add_argument("--export", metavar="DIR", help="write each world as DIR/<name>.yaml + DIR/maps/")
     parser.add_argument("--rows", action="store_true", help="text output: also one line per run")
     add_config_arguments(parser)
@@ -192,7 +192,7 @@ def run_families(args: argparse.Namespace) -> int:
         raise CliError(f"--jobs must be at least 1, got {jobs}")
     if args.seed < 0:
         raise CliError(f"--seed must be >= 0, got {args.seed}")
-    if args.baseline_worlds < -1:
+    if args.baseline_worlds is not None and args.baseline_worlds < -1:
         raise CliError(f"--baseline-worlds must be -1 (all) or >= 0, got {args.baseline_worlds}")
     families = list(FAMILIES) if args.family == "all" else [args.family]
     export_dir = None
@@ -212,7 +212,10 @@ def run_families(args: argparse.Namespace) -> int:
         load_config(args.config or DEFAULT_CONFIG, args.overrides)
     except ConfigError:
         raise
-    baseline = None if args.baseline_worlds == -1 else args.baseline_worlds
+    if args.baseline_worlds is None:
+        baseline = DEFAULT_BASELINE_WORLDS if "hybrid" in args.planners and len(args.planners) > 1 else None
+    else:
+        baseline = None if args.baseline_worlds == -1 else args.baseline_worlds
     progress = nav_worlds.stderr_progress if (not args.json and sys.stderr.isatty()) else None
     try:
         result = family_bench(families, count, args.seed, args.planners, jobs, baseline, args.config,
