@@ -321,6 +321,12 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     core's wheel speeds drive the simulated robot for one period (step_robot, exact arcs on
     sub-steps checked for contact). Replans = plan jobs other than a new goal's; stop events =
     ticks where the safety supervisor gains a stop reason after a tick with none.
+
+    ``end`` (also ``summary.extra["end"]``): ``reached``; ``collision`` (the first contact, with
+    ``contact_info`` and ``extra["collision_moving"]``); ``time_limit``; ``wrong_arrival`` (the
+    runtime reported arrival away from the true goal); ``goal_rejected`` (no plan for a goal) or
+    ``failed`` (the core's mode ``failed``: it gave the goal up), with the runtime's reason in
+    ``extra["failure_reason"]``.
     """
     from agv_runtime.localization.interface import WheelOdometry
     from agv_runtime.runtime.core import GoalRequest, TickInputs
