@@ -1,3 +1,3 @@
-from agv_runtime.cli import main
+from agv_runtime.cli import entry
 
-raise SystemExit(main())
+entry()

@@ -12,18 +12,47 @@ payload stays valid JSON.
 
 from __future__ import annotations
 
-from typing import Any
+import base64
+import dataclasses
+import enum
+import math
+from typing import Any, Iterable, Mapping
 
+import numpy as np
 import orjson
 
 _OPTIONS = orjson.OPT_SERIALIZE_NUMPY
 
 
-def _fallback(value: Any) -> Any:
-    # Types orjson does not know (a numpy 0-d array, a set, a custom class...) get the builders'
-    # conversion to plain JSON types (imported here: the recorder's builders import this module).
-    from agv_runtime.recorder.messages import to_jsonable
+def to_jsonable(value: Any) -> Any:
+    """Plain JSON types from dataclasses, enums, numpy scalars/arrays, tuples; non-finite floats
+    become None (JSON has no NaN); bytes become base64 text."""
+    if value is None or isinstance(value, (bool, str, int)):
+        return value
+    if isinstance(value, float):
+        return value if math.isfinite(value) else None
+    if isinstance(value, enum.Enum):
+        return to_jsonable(value.value)
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)
+                if not f.name.startswith("_")}
+    if isinstance(value, Mapping):
+        return {str(k): to_jsonable(v) for k, v in value.items()}
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
+            return to_jsonable(value.astype(object).tolist())
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return to_jsonable(value.item())
+    if isinstance(value, (bytes, bytearray)):
+        return base64.b64encode(bytes(value)).decode("ascii")
+    if isinstance(value, Iterable):
+        return [to_jsonable(v) for v in value]
+    return str(value)
 
+
+def _fallback(value: Any) -> Any:
+    # Types orjson does not know (a numpy 0-d array, a set, a custom class...).
     return to_jsonable(value)
 
 

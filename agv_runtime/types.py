@@ -1,4 +1,7 @@
-"""Boundary types shared by the planner, drivers, simulator and runtime.
+"""Boundary value types shared by the planner, drivers, simulator and runtime.
+
+The bottom layer: imports nothing of agv_runtime, so the drivers may use it (see the README's
+layer map).
 
 Frames and units: metres, radians, seconds; REP-103 (x forward, y left, angles
 counter-clockwise). Angles are wrapped to (-pi, pi] by :func:`wrap_angle`.
@@ -50,6 +53,17 @@ class VelocityCommand:
 
 
 STOP = VelocityCommand(0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class WheelOdometry:
+    """Cumulative wheel travel at time ``stamp`` (s): arc length of each wheel (m, + = the wheel
+    rolled the robot forward), wrap-free. What the drive driver's feedback becomes and what the
+    pose estimators integrate."""
+
+    stamp: float
+    left_m: float
+    right_m: float
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,6 +12,7 @@ from can.interfaces.virtual import VirtualBus
 
 from agv_runtime.config import load_config
 from agv_runtime.drivers.cia402 import DriveController
+from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 from agv_runtime.devtools.mock_drive import MockDrive
 
 # Short timeouts so every fault path runs in well under a second (heartbeat loss after 250 ms).
@@ -62,8 +63,12 @@ class Rig:
         if self.start_mock:
             self.mock.start()
         self.bus = FlakyBus(channel=self.channel) if self.flaky else None
-        self.ctl = DriveController(self.cfg.can, self.cfg.drives, bus=self.bus, on_event=self.events.append)
+        self.ctl = self.controller(bus=self.bus, on_event=self.events.append)
         return self
+
+    def controller(self, **kw) -> DriveController:
+        """A DriveController on this rig's bus settings and drive settings."""
+        return DriveController(bus_settings(self.cfg.can), drive_settings(self.cfg.drives), **kw)
 
     async def __aexit__(self, *exc) -> None:
         if self.run_task is not None:

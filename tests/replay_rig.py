@@ -40,6 +40,7 @@ from agv_runtime.drivers.lms111.commands import FOV_START
 from agv_runtime.drivers.lms111.scandata import Channel, ScanData
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
+from agv_runtime.runtime.device_settings import drive_settings, lidar_settings
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
@@ -113,10 +114,10 @@ def record_run(out_dir: Path, ticks: int = 200, overrides: Sequence[str] = (), p
     T = cfg.control.period
     li = cfg.lidar
     model = LidarModel.lms111(li.resolution, li.frequency, noise_std)
-    mount = MountPose.from_config(li)
+    mount = MountPose.from_settings(lidar_settings(li))
     geom = DriveGeometry(cfg.drives.wheel_radius, cfg.drives.track_width, cfg.drives.max_wheel_rad_s, 40.0)
     rng = np.random.default_rng(seed)
-    decoder = FeedbackDecoder.from_config(cfg.drives)
+    decoder = FeedbackDecoder.from_settings(drive_settings(cfg.drives))
     sim_now = [t0]
     rec = McapRecorder(cfg.recorder, out_dir, robot_id=cfg.telemetry.robot_id, clock=lambda: sim_now[0],
                        wall_clock=lambda: 1.7e9 + sim_now[0], metadata=run_metadata(cfg, grid),

@@ -8,7 +8,7 @@ import time
 import can
 import pytest
 
-from agv_runtime.drivers.cia402 import DriveController, DriveError, EventKind, FaultKind
+from agv_runtime.drivers.cia402 import DriveError, EventKind, FaultKind
 from agv_runtime.drivers.cia402.state_machine import State402
 from tests.drive_rig import Rig, latest, until
 
@@ -443,7 +443,7 @@ def test_frames_are_reported_for_recording():
     async def body():
         async with Rig("zlac8015d") as rig:
             seen = []
-            rig.ctl = DriveController(rig.cfg.can, rig.cfg.drives, on_frame=lambda d, m: seen.append((d, m.arbitration_id)))
+            rig.ctl = rig.controller(on_frame=lambda d, m, t: seen.append((d, m.arbitration_id)))
             await rig.start(run=False)
             await asyncio.sleep(0.1)
             assert ("tx", 0x000) in seen and ("tx", 0x601) in seen

@@ -14,6 +14,7 @@ import pytest
 
 from agv_runtime.config import load_config
 from agv_runtime.drivers.cia402 import DriveController
+from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 from agv_runtime.devtools.loopback import free_port, wait_port
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
@@ -57,7 +58,7 @@ def test_controller_drives_a_mock_in_another_process(remote_mock):
     cfg = load_config(None, ["can.interface=remote", f"can.channel={url}", "drives.heartbeat_ms=100"])
 
     async def body():
-        ctl = DriveController(cfg.can, cfg.drives)
+        ctl = DriveController(bus_settings(cfg.can), drive_settings(cfg.drives))
         try:
             await ctl.start()
             sup = asyncio.create_task(ctl.run())

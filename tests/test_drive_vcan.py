@@ -9,6 +9,7 @@ import pytest
 from agv_runtime.config import load_config
 from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.drivers.cia402.bus import open_bus
+from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 from agv_runtime.devtools.mock_drive import MockDrive
 
 pytestmark = [
@@ -21,11 +22,11 @@ pytestmark = [
 @pytest.mark.parametrize("profile", ["cia402", "zlac8015d"])
 def test_bring_up_and_jog_on_vcan0(profile):
     cfg = load_config(None, ["can.interface=socketcan", "can.channel=vcan0", f"drives.profile={profile}", "drives.heartbeat_ms=100"])
-    mock_bus = open_bus(cfg.can)
+    mock_bus = open_bus(bus_settings(cfg.can))
     mock = MockDrive.from_config(mock_bus, cfg.drives).start()
 
     async def body():
-        ctl = DriveController(cfg.can, cfg.drives)
+        ctl = DriveController(bus_settings(cfg.can), drive_settings(cfg.drives))
         try:
             await ctl.start()
             sup = asyncio.create_task(ctl.run())

@@ -20,6 +20,7 @@ from agv_runtime.recorder import CHANNELS
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import RuntimeCore
 from agv_runtime.drivers.lms111 import MountPose, decode_frame
+from agv_runtime.runtime.device_settings import lidar_settings
 from agv_runtime.devtools.sim.hil import HilError, hil_config, run_hil
 from agv_runtime.devtools.sim.scenario import load_scenario, scenario_config
 
@@ -65,7 +66,7 @@ def test_hil_reaches_goal_and_the_log_replays_exactly(tmp_path):
     cfg = hil_config(scenario_config(scn, REPO / "config" / "sim.yaml"), scn, lidar_port=1, can_interface="virtual",
                      can_channel="x", zenoh_port=1, out_dir=tmp_path)
     core = RuntimeCore(cfg, load_map(scn.map_path))
-    mount = MountPose.from_config(cfg.lidar)
+    mount = MountPose.from_settings(lidar_settings(cfg.lidar))
     jobs = {}
     obstacle_stops = 0
     ticks.sort(key=lambda r: r.tick)

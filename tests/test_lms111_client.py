@@ -11,6 +11,8 @@ import pytest
 
 from agv_runtime.config.sections.lidar import LidarConfig
 from agv_runtime.drivers.lms111.client import Lms111Client
+from agv_runtime.drivers.lms111.settings import Lms111Settings
+from agv_runtime.runtime.device_settings import lidar_settings
 from agv_runtime.drivers.lms111.errors import LidarError, ReplyTimeout, SopasError, StartupError
 from agv_runtime.drivers.lms111.scandata import decode_scandata
 from agv_runtime.devtools.mock_lidar import MockFaults, MockLms111, fixed_profile, replay_capture
@@ -19,20 +21,20 @@ SAMPLES = Path(__file__).parent / "data" / "lms111_samples"
 DIALECTS = ["cola-a", "cola-b"]
 
 
-def lidar_cfg(port: int, dialect: str, **kw) -> LidarConfig:
+def lidar_cfg(port: int, dialect: str, **kw) -> Lms111Settings:
     base = dict(host="127.0.0.1", port=port, dialect=dialect, reply_timeout=0.5, connect_timeout=0.5,
                 startup_timeout=2.0, status_poll_interval=0.05, stream_timeout=0.4, backoff_initial=0.05,
                 backoff_max=0.2, shutdown_timeout=0.5)
     base.update(kw)
     cfg = LidarConfig(**base)
     cfg.validate()
-    return cfg
+    return lidar_settings(cfg)
 
 
 class Harness:
     """A client task with recorded frames and events."""
 
-    def __init__(self, cfg: LidarConfig):
+    def __init__(self, cfg: Lms111Settings):
         self.frames = []
         self.events = []
         self.client = Lms111Client(cfg, self.frames.append, self.events.append)

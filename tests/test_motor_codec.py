@@ -5,6 +5,7 @@ import math
 import pytest
 
 from agv_runtime.config import load_config
+from agv_runtime.runtime.device_settings import drive_settings
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.state_machine import State402, apply_controlword, decode_statusword, statusword_for
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, SdoCheck, SdoWrite, build_profile, wheel_scaling
@@ -96,7 +97,7 @@ def test_controlword_transitions_follow_the_table():
 
 
 def _cfg(*sets):
-    return load_config(None, list(sets)).drives
+    return drive_settings(load_config(None, list(sets)).drives)
 
 
 def test_zlac_bring_up_objects_units_and_order():

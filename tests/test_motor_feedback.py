@@ -8,7 +8,7 @@ import math
 import pytest
 
 from agv_runtime.control.kinematics import wheel_odometry
-from agv_runtime.drivers.cia402 import DriveController
+from agv_runtime.runtime.device_settings import drive_settings
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
 from tests.drive_rig import Rig
 
@@ -19,8 +19,7 @@ def test_redecoding_received_frames_gives_the_controllers_feedback_bit_for_bit(p
     async def body():
         async with Rig(profile, "drives.encoder_cpr=16384", mock_kw={"initial_position": 2**31 - 3000}) as rig:
             received = []
-            ctl = DriveController(rig.cfg.can, rig.cfg.drives,
-                                  on_frame=lambda d, m: received.append((d, m, ctl.last_rx_stamp)))
+            ctl = rig.controller(on_frame=lambda d, m, t: received.append((d, m, t)))
             rig.ctl = ctl
             await rig.start()
             g = rig.cfg.drives.gear_ratio
@@ -32,7 +31,7 @@ def test_redecoding_received_frames_gives_the_controllers_feedback_bit_for_bit(p
                 snapshots.append((n_rx, ctl.feedback()))
             rx = [(m, t) for d, m, t in received if d == "rx"]
             assert all(t is not None for _, t in rx)
-            dec = FeedbackDecoder.from_config(rig.cfg.drives)
+            dec = FeedbackDecoder.from_settings(drive_settings(rig.cfg.drives))
             done = 0
             for n_rx, fb in snapshots:
                 for m, t in rx[done:n_rx]:
@@ -53,7 +52,7 @@ def test_redecoding_received_frames_gives_the_controllers_feedback_bit_for_bit(p
 def test_decoder_ignores_frames_that_are_not_its_tpdos():
     from agv_runtime.config import load_config
 
-    dec = FeedbackDecoder.from_config(load_config(None, ["drives.profile=cia402"]).drives)
+    dec = FeedbackDecoder.from_settings(drive_settings(load_config(None, ["drives.profile=cia402"]).drives))
     assert not dec.on_frame(0x701, b"\x05", 1.0)  # heartbeat
     assert not dec.on_frame(0x181, b"\x27\x06", 1.0)  # wrong length for TPDO1 (6 bytes)
     assert not dec.on_frame(0x181, b"\x27\x06\x00\x00\x00\x00", 1.0, error=True)

@@ -14,10 +14,9 @@ import pytest
 
 from agv_runtime.config import load_config
 from agv_runtime.control.safety import Health, StopReason
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.planning.map_io import load_map
 from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, SetPose, TickInputs
-from agv_runtime.types import Pose2D, Scan
+from agv_runtime.types import Pose2D, Scan, WheelOdometry
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
 from agv_runtime.devtools.sim.world import BoxObstacle, World

@@ -8,7 +8,10 @@ stays fast and a missing optional dependency of one command does not break the o
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import logging
+import os
 import re
 import sys
 from typing import Sequence
@@ -19,7 +22,7 @@ from agv_runtime import __version__
 COMMANDS: dict[str, tuple[str, str]] = {
     "plan": ("agv_runtime.cli.plan", "plan a safe global path with key points on a map"),
     "bench": ("agv_runtime.devtools.bench.cli", "run a benchmark and print its figures (JSON with --json)"),
-    "lidar-dump": ("agv_runtime.drivers.lms111.cli", "connect to a SICK LMS111 (real or mock) and print its scans"),
+    "lidar-dump": ("agv_runtime.cli.lidar_dump", "connect to a SICK LMS111 (real or mock) and print its scans"),
     "mock-lidar": ("agv_runtime.devtools.mock_lidar.cli", "run a mock SICK LMS111 TCP server (CoLa A/B) on 127.0.0.1"),
     "monitor": ("agv_runtime.devtools.monitor.monitor_cli", "live view over Zenoh of the robots: pose, speed, mode, health, alarms"),
     "goal": ("agv_runtime.devtools.monitor.goal_cli", "send a navigation goal X,Y to a robot over Zenoh"),
@@ -88,6 +91,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         return exc.code
     except KeyboardInterrupt:
         return 130
+
+
+# Commands whose process ends with os._exit once they returned: `agv run` must be gone within 2 s
+# of SIGTERM, and the interpreter's own teardown after a run (numba/llvmlite's compiled code
+# above all) took 0.9-1.4 s on the development VM. Everything of the run is closed by then.
+_FAST_EXIT = frozenset({"run"})
+
+
+def entry() -> None:
+    """The console script and ``python -m agv_runtime``: :func:`main`, then exit."""
+    argv = sys.argv[1:]
+    code = main(argv)
+    if argv and argv[0] in _FAST_EXIT:
+        logging.shutdown()
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        os._exit(code)
+    raise SystemExit(code)
 
 
 _NEGATIVE_VALUE = re.compile(r"^-\d[\d.eE+-]*(,-?[\d.eE+-]+)*$")

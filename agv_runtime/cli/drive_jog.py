@@ -56,11 +56,12 @@ def _line(t: float, fb, as_json: bool) -> str:
 
 async def _jog(cfg, args) -> int:
     from agv_runtime.drivers.cia402 import DriveController, DriveError
+    from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 
     # One line to the user, no library log noise (canopen logs every client-side SDO abort).
     logging.getLogger("canopen").setLevel(logging.CRITICAL)
     logging.getLogger("agv_runtime.drivers.cia402").setLevel(logging.CRITICAL)
-    ctl = DriveController(cfg.can, cfg.drives)
+    ctl = DriveController(bus_settings(cfg.can), drive_settings(cfg.drives))
     to_rad_s = 2.0 * math.pi / 60.0
     supervisor = None
     try:

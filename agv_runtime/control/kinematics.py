@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Optional
 
-from agv_runtime.localization.interface import WheelOdometry
-from agv_runtime.types import VelocityCommand
+from agv_runtime.types import VelocityCommand, WheelOdometry
+# Shared with the drive driver (values layer); re-exported: the core's kinematics API.
+from agv_runtime.wheels import EncoderUnwrapper, int32_delta, saturate_wheels, wheel_odometry
+
+__all__ = ["EncoderOdometry", "EncoderUnwrapper", "body_velocity", "counts_to_travel", "int32_delta",
+           "saturate_wheels", "wheel_odometry", "wheel_speeds"]
 
 
 def wheel_speeds(
@@ -29,56 +32,15 @@ def wheel_speeds(
     return saturate_wheels(left, right, max_wheel_rad_s)
 
 
-def saturate_wheels(left: float, right: float, limit: float) -> tuple[float, float]:
-    """Scale (left, right) by one common factor so that neither exceeds ``limit`` in magnitude."""
-    peak = max(abs(left), abs(right))
-    if peak > limit > 0.0:
-        k = limit / peak
-        return left * k, right * k
-    return left, right
-
-
 def body_velocity(left: float, right: float, track_width: float, wheel_radius: float) -> VelocityCommand:
     """Body velocity (v m/s, omega rad/s) from wheel angular speeds (rad/s)."""
     vl, vr = left * wheel_radius, right * wheel_radius
     return VelocityCommand(0.5 * (vl + vr), (vr - vl) / track_width)
 
 
-def int32_delta(previous: int, current: int) -> int:
-    """The signed change between two raw 32-bit counter readings, correct across the wrap."""
-    d = (current - previous) & 0xFFFFFFFF
-    return d - (1 << 32) if d & 0x80000000 else d
-
-
-@dataclass
-class EncoderUnwrapper:
-    """Turns a wrapping 32-bit encoder reading into a cumulative count (pure, no clock).
-
-    The first reading is the zero: the cumulative value counts travel since then.
-    """
-
-    last_raw: Optional[int] = None
-    total: int = 0
-
-    def update(self, raw: int) -> int:
-        if self.last_raw is not None:
-            self.total += int32_delta(self.last_raw, raw)
-        self.last_raw = int(raw)
-        return self.total
-
-    def reset(self) -> None:
-        self.last_raw = None
-        self.total = 0
-
-
 def counts_to_travel(counts: int, encoder_cpr: int, gear_ratio: float, wheel_radius: float, polarity: int = 1) -> float:
     """Wheel arc length (m, + forward) for ``counts`` motor encoder counts: ``Δs = Δc/(CPR·G)·2πr``."""
     return polarity * counts / (encoder_cpr * gear_ratio) * 2.0 * math.pi * wheel_radius
-
-
-def wheel_odometry(stamp: float, left_pos_rad: float, right_pos_rad: float, wheel_radius: float) -> WheelOdometry:
-    """Cumulative wheel travel (m) from cumulative wheel angles (rad, + forward)."""
-    return WheelOdometry(stamp, left_pos_rad * wheel_radius, right_pos_rad * wheel_radius)
 
 
 @dataclass

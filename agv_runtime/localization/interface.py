@@ -9,7 +9,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional, Protocol
 
-from agv_runtime.types import Pose2D, Scan
+# WheelOdometry is a shared value type (the drive driver produces it); re-exported here because
+# the estimator interface is where the core has always taken it from.
+from agv_runtime.types import Pose2D, Scan, WheelOdometry
+
+__all__ = ["PoseEstimate", "PoseEstimator", "WheelOdometry"]
 
 
 @dataclass(frozen=True)
@@ -21,15 +25,6 @@ class PoseEstimate:
     confidence: float = 1.0
     v: float = 0.0  # measured body speed (m/s)
     omega: float = 0.0  # measured turn rate (rad/s)
-
-
-@dataclass(frozen=True)
-class WheelOdometry:
-    """Cumulative wheel travel at time ``stamp``: arc length of each wheel (m), wrap-free."""
-
-    stamp: float
-    left_m: float
-    right_m: float
 
 
 class PoseEstimator(Protocol):

@@ -9,14 +9,14 @@ Binary fields are base64 strings, as the Foxglove JSON encoding requires.
 from __future__ import annotations
 
 import base64
-import dataclasses
 import enum
 import math
-from typing import Any, Iterable, Mapping, Optional, Sequence
+from typing import Any, Mapping, Optional, Sequence
 
 import numpy as np
 
 from agv_runtime import json_wire
+from agv_runtime.json_wire import to_jsonable  # noqa: F401 (the builders' and payloads' name for it)
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
 
 MAP_FRAME = "map"
@@ -268,33 +268,6 @@ def runtime_tick(body: Mapping[str, Any], t_ns: int) -> dict:
     out = {"timestamp": time_of(t_ns)}
     out.update(body)
     return out
-
-
-def to_jsonable(value: Any) -> Any:
-    """Plain JSON types from dataclasses, enums, numpy scalars/arrays, tuples; non-finite floats
-    become None (JSON has no NaN)."""
-    if value is None or isinstance(value, (bool, str, int)):
-        return value
-    if isinstance(value, float):
-        return value if math.isfinite(value) else None
-    if isinstance(value, enum.Enum):
-        return to_jsonable(value.value)
-    if dataclasses.is_dataclass(value) and not isinstance(value, type):
-        return {f.name: to_jsonable(getattr(value, f.name)) for f in dataclasses.fields(value)
-                if not f.name.startswith("_")}
-    if isinstance(value, Mapping):
-        return {str(k): to_jsonable(v) for k, v in value.items()}
-    if isinstance(value, np.ndarray):
-        if value.dtype.kind == "f" and not np.all(np.isfinite(value)):
-            return to_jsonable(value.astype(object).tolist())
-        return value.tolist()
-    if isinstance(value, np.generic):
-        return to_jsonable(value.item())
-    if isinstance(value, (bytes, bytearray)):
-        return _b64(value)
-    if isinstance(value, Iterable):
-        return [to_jsonable(v) for v in value]
-    return str(value)
 
 
 def encode(message: dict) -> bytes:

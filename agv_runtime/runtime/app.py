@@ -1,116 +1,59 @@
-"""The live runtime (`agv run`): composes the devices, the core, the recorder and telemetry.
+"""The live runtime (`agv run`): composes the parts around the deterministic core, in one place.
 
-Everything is built here from one :class:`~agv_runtime.config.Config`, in one place:
+Everything is built here from one :class:`~agv_runtime.config.Config`. The parts, each an async
+context manager with one lifecycle, are entered in this order on one
+:class:`contextlib.AsyncExitStack` and left in reverse at shutdown (SIGTERM/SIGINT or
+:meth:`RuntimeApp.request_stop`), within ``control.stop_timeout``:
 
-* :class:`~agv_runtime.drivers.lms111.client.Lms111Client` streams scans; each raw telegram is numbered and
-  recorded (``/lidar/telegram``), the newest decoded :class:`ScanFrame` is kept for the tick.
-* :class:`~agv_runtime.drivers.cia402.DriveController` brings the drives up (retried every
-  ``control.device_retry`` s with a one-line message), supervises them (faults, recovery) and
-  reports every CAN frame (numbered ``/can/rx`` and ``/can/tx``); its feedback becomes
-  :class:`WheelOdometry` through ``drives.wheel_radius``.
-* :class:`RuntimeCore` runs the tick; global planning (``core.compute_plan``) runs in a worker
-  thread and the result is delivered with ``core.deliver_plan`` at the *start* of a tick.
-* :class:`McapRecorder` records raw inputs, decoded data, outputs and one ``/runtime/tick``
-  record per tick (:mod:`agv_runtime.runtime.tick_record`), enough to replay every command.
-* :class:`Telemetry` publishes state every tick, decimated scans, the path on change and
-  diagnostics at 1 Hz, and turns remote commands into core commands.
+1. :class:`~agv_runtime.runtime.watchdog.Watchdog`: sd_notify STATUS/READY/WATCHDOG; STOPPING=1
+   first thing at shutdown, the socket closed last;
+2. :class:`~agv_runtime.runtime.recorder_bridge.RecorderBridge`: the MCAP log (finished on exit);
+3. :class:`~agv_runtime.runtime.telemetry_bridge.TelemetryBridge` (``telemetry.enabled``): Zenoh
+   state out, remote commands in (closed on exit);
+4. :class:`~agv_runtime.runtime.devices.Devices`: the LMS111 client and the CAN drives with
+   their supervision (wheels zeroed and disabled, LiDAR stream stopped on exit);
+5. :class:`~agv_runtime.runtime.control_loop.ControlLoop`: the tick, global planning in a
+   worker thread (cancelled first on exit).
 
-Timing: a :class:`TickScheduler` on the monotonic clock at ``control.period`` (no drift),
-optionally phase-locked to the scan arrivals. Compute time, jitter, scan age and overruns are
-measured per tick and exported (state, ``/health``, diagnostics).
+The parts meet only through :mod:`agv_runtime.runtime.parts`: the loop asks its command sources
+before the tick and hands its sinks the tick's :class:`TickFacts` after it. A new part (say a
+fleet interface composed when its config section is enabled) is entered in :meth:`_compose` and
+listed as a source and/or sink.
 
-systemd: READY=1 once the drives are enabled and scans stream; WATCHDOG=1 is sent by the tick
-itself while it runs on time (overrun streak below ``safety.overrun_streak_limit``) and the
-device supervision tasks are alive, so a stalled loop gets the service restarted; a lost device
-stops the wheels through the safety supervisor and is reconnected in-process. STATUS= lines
-follow the mode and health.
-
-Shutdown (SIGTERM/SIGINT, or :meth:`RuntimeApp.request_stop`): wheels to zero and disabled,
-LiDAR stream stopped, MCAP finished, Zenoh closed, within ``control.stop_timeout``.
+:class:`RuntimeCore` runs the tick; global planning (``core.compute_plan``) runs in a worker
+thread and the result is delivered with ``core.deliver_plan`` at the *start* of a tick. A lost
+device stops the wheels through the safety supervisor and is reconnected in-process.
 """
 
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
-import functools
 import gc
 import logging
-import math
 import os
 import signal
 import sys
 import time
-from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any, Callable, Mapping, Optional
+from typing import Any, Callable, Iterator, Mapping, Optional
 
-from agv_runtime import __version__
 from agv_runtime.config import Config, ConfigError, resolve_path
-from agv_runtime.localization.initial_pose import InitialPoseError, parse_initial_pose
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.planning.global_planner import warm_up
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.recorder import McapRecorder, RecorderLogHandler
-from agv_runtime.runtime import tick_record
+from agv_runtime.recorder import McapRecorder
+from agv_runtime.runtime.control_loop import ControlLoop, TickReport
+from agv_runtime.runtime.core import RuntimeCore, TickOutput
+from agv_runtime.runtime.devices import Devices
+from agv_runtime.runtime.loop_timing import TimingStats
+from agv_runtime.runtime.parts import CommandSource, RuntimeCounters, StartupError, StopBudget, TickSink
+from agv_runtime.runtime.recorder_bridge import RecorderBridge
 from agv_runtime.runtime.run_metadata import run_metadata as config_metadata
-from agv_runtime.runtime.core import (
-    CoreCommand,
-    EStop,
-    GoalRequest,
-    PlanJob,
-    PlanOutcome,
-    Release,
-    RuntimeCore,
-    SetPose,
-    TickInputs,
-    TickOutput,
-)
-from agv_runtime.runtime.loop_timing import TickScheduler, TickTiming, TimingStats, sleep_until
-from agv_runtime.runtime.sdnotify import SdNotifier, watchdog_interval
-from agv_runtime.types import Pose2D
+from agv_runtime.runtime.telemetry_bridge import TelemetryBridge
+from agv_runtime.runtime.watchdog import Watchdog
 
 log = logging.getLogger("agv.runtime")
 
-
-class StartupError(Exception):
-    """The runtime cannot start at all (no map, Zenoh port taken...): one line for the user."""
-
-
-@dataclass(frozen=True)
-class TickReport:
-    """What one tick did, for observers (tests, the HIL harness, the loop benchmark)."""
-
-    index: int
-    inputs: TickInputs
-    output: TickOutput
-    timing: TickTiming
-    scan_age: Optional[float]
-
-
-@dataclass
-class _Latest:
-    frame: Any = None  # ScanFrame
-    seq: int = -1  # its /lidar/telegram seq
-    arrivals: int = 0
-
-
-@dataclass
-class RuntimeCounters:
-    """Lifetime counters of the shell (exported in diagnostics)."""
-
-    telegrams: int = 0
-    can_rx: int = 0
-    can_tx: int = 0
-    plans_started: int = 0
-    plans_delivered: int = 0
-    drive_start_attempts: int = 0
-    commands: int = 0
-    watchdog_pings: int = 0
-    stop_events: int = 0
-    replans: int = 0
-    errors: dict = field(default_factory=dict)
+__all__ = ["RuntimeApp", "RuntimeCounters", "StartupError", "TickReport", "load_runtime_map", "run_app"]
 
 
 def load_runtime_map(cfg: Config) -> GridMap:
@@ -118,7 +61,11 @@ def load_runtime_map(cfg: Config) -> GridMap:
     from agv_runtime.planning.map_io import MapError, load_map
 
     if cfg.map.file is None:
-        raise ConfigError("map.file", "agv run needs a map (map_server YAML), e.g. --set map.file=maps/office.yaml")
+        from agv_runtime.shipped import shipped
+
+        # An absolute path that exists wherever the package is installed (`agv config path`).
+        raise ConfigError("map.file", "agv run needs a map (map_server YAML), e.g. "
+                                      f"--set map.file={shipped('maps/warehouse.yaml')}")
     path = resolve_path(cfg, cfg.map.file)
     try:
         return load_map(path)
@@ -158,40 +105,51 @@ class RuntimeApp:
         self._observer = observer
         self._install_signals = install_signals
         self._env = env
-        self.notifier = SdNotifier(env)
-        self._watchdog_every = watchdog_interval(env)
+        self._run_metadata = dict(run_metadata or {})
         self.counters = RuntimeCounters()
         self.stats = TimingStats()
         self.core: Optional[RuntimeCore] = None
-        self.recorder: Optional[McapRecorder] = None
-        self.telemetry: Any = None
-        self.lidar: Any = None
-        self.drives: Any = None
-        self._latest = _Latest()
-        self._tx_seq = 0
-        self._rx_seq = 0
-        self._odom_seq = -1
-        self._odom_stamp: Optional[float] = None
-        self._fb_stamp_recorded: Optional[float] = None
+        self._watchdog: Optional[Watchdog] = None
+        self._recorder: Optional[RecorderBridge] = None
+        self._telemetry: Optional[TelemetryBridge] = None
+        self._devices: Optional[Devices] = None
+        self._loop: Optional[ControlLoop] = None
         self._stop: Optional[asyncio.Event] = None  # created on the loop in run()
-        self._ready_plans: list[PlanOutcome] = []
-        self._executor: Optional[concurrent.futures.ThreadPoolExecutor] = None
-        self._tasks: list[asyncio.Task] = []
-        self._ready_sent = False
-        self._last_ping: Optional[float] = None
-        self._last_status: Optional[str] = None
-        self._last_status_at = -math.inf
-        self._last_diag_at = -math.inf
-        self._last_path_job: Optional[int] = None
-        self._plan_path: Any = None
-        self._was_allowed = False  # a stop event is a stop of a robot that was allowed to drive
-        self._log_handler: Optional[RecorderLogHandler] = None
-        self._run_metadata = dict(run_metadata or {})
-        self.tick_index = 0
-        self._drives_started = False
-        self._prev_timing: Optional[TickTiming] = None
-        self.last_output: Optional[TickOutput] = None
         self.exit_reason = ""
+
+    # ------------------------------------------------------------------ what observers read
+    @property
+    def recorder(self) -> Optional[McapRecorder]:
+        return None if self._recorder is None else self._recorder.recorder
+
+    @property
+    def telemetry(self) -> Any:
+        """The open :class:`~agv_runtime.telemetry.Telemetry` session (None until open / disabled)."""
+        return None if self._telemetry is None else self._telemetry.telemetry
+
+    @property
+    def lidar(self) -> Any:
+        """The :class:`~agv_runtime.drivers.lms111.client.Lms111Client` (None before start)."""
+        return None if self._devices is None else self._devices.lidar.client
+
+    @property
+    def drives(self) -> Any:
+        """The current :class:`~agv_runtime.drivers.cia402.DriveController` (None before the first
+        bring-up attempt)."""
+        return None if self._devices is None else self._devices.drives.controller
+
+    @property
+    def tick_index(self) -> int:
+        return 0 if self._loop is None else self._loop.tick_index
+
+    @property
+    def last_output(self) -> Optional[TickOutput]:
+        return None if self._loop is None else self._loop.last_output
+
+    @property
+    def plan_path(self) -> Optional[tuple[Any, Any]]:
+        """(path_xy, key_points_xy) of the installed global plan, if any."""
+        return None if self._loop is None else self._loop.plan_path
 
     # ------------------------------------------------------------------ lifecycle
     def request_stop(self, reason: str = "stop requested") -> None:
@@ -202,407 +160,88 @@ class RuntimeApp:
 
     async def run(self) -> int:
         """Start everything, run the control loop until stopped, shut down cleanly; returns 0."""
-        loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
-        if self._install_signals:
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                with contextlib.suppress(ValueError, RuntimeError, NotImplementedError):
-                    loop.add_signal_handler(sig, self.request_stop, f"signal {sig.name}")
-        self._status("starting: loading planner, opening recorder and telemetry")
-        switch_interval = sys.getswitchinterval()
-        if self.cfg.control.gil_switch_interval > 0.0:
-            sys.setswitchinterval(self.cfg.control.gil_switch_interval)
-        frozen = False
+        budget = StopBudget(self.cfg.control.stop_timeout, self.clock)
         try:
-            self._compose(loop)
-            if self.cfg.control.gc_freeze:
-                # The start-up heap never becomes garbage; a full collection rescanning it took
-                # 30-40 ms with the GIL held (a stalled tick) each time the collector ran one.
-                gc.collect()
-                gc.freeze()
-                frozen = True
-            loop_task = loop.create_task(self._control_loop(), name="agv-control-loop")
-            self._tasks.append(loop_task)
-            stopper = loop.create_task(self._stop.wait())
-            done, _ = await asyncio.wait({loop_task, stopper}, return_when=asyncio.FIRST_COMPLETED)
-            stopper.cancel()
-            if loop_task in done and loop_task.exception() is not None:
-                log.error("control loop failed: %s: %s", type(loop_task.exception()).__name__, loop_task.exception())
-                self.exit_reason = "control loop failed"
-                raise loop_task.exception()
+            async with contextlib.AsyncExitStack() as stack:
+                if self._install_signals:
+                    stack.enter_context(self._signals())
+                stack.enter_context(_switch_interval(self.cfg.control.gil_switch_interval))
+                frozen = stack.enter_context(_GcFreeze())
+                loop = await self._compose(stack, budget)
+                if self.cfg.control.gc_freeze:
+                    # The start-up heap never becomes garbage; a full collection rescanning it
+                    # took 30-40 ms with the GIL held (a stalled tick) each time it ran one.
+                    frozen.freeze()
+                # Runs first on exit: the shutdown's clock starts, the service manager hears.
+                stack.callback(self._begin_shutdown, budget)
+                await self._until_stopped(loop)
         finally:
-            await self._shutdown()
-            if frozen:
-                gc.unfreeze()
-            sys.setswitchinterval(switch_interval)
-            if self._install_signals:
-                for sig in (signal.SIGTERM, signal.SIGINT):
-                    with contextlib.suppress(Exception):
-                        loop.remove_signal_handler(sig)
+            if budget.started_at is not None:
+                log.info("stopped in %.2f s (%s)", budget.elapsed, self.exit_reason or "shutdown")
         return 0
 
-    def _compose(self, loop: asyncio.AbstractEventLoop) -> None:
+    async def _compose(self, stack: contextlib.AsyncExitStack, budget: StopBudget) -> ControlLoop:
         cfg = self.cfg
+        watchdog = self._watchdog = await stack.enter_async_context(Watchdog(cfg, self._env, self.counters))
         warm_up()  # compile the planner cores before the first tick needs them
-        self.core = RuntimeCore(cfg, self.grid)
+        core = self.core = RuntimeCore(cfg, self.grid)
         # The effective config travels in the log, so `agv replay LOG` needs no --config.
         meta = {"config_period": str(cfg.control.period), "map": self.grid.name,
                 **config_metadata(cfg, self.grid), **self._run_metadata}
-        self.recorder = McapRecorder(cfg.recorder, resolve_path(cfg, cfg.recorder.dir), robot_id=cfg.telemetry.robot_id,
-                                     clock=self.clock, on_alarm=self._recorder_alarm(loop), metadata=meta,
-                                     wake_per_message=False)
-        self.recorder.start()
-        if cfg.recorder.enabled:
-            self.recorder.set_map(self.grid, self.clock())
-            self._log_handler = RecorderLogHandler(self.recorder, self.clock)
-            for name in ("agv", "agv_runtime.drivers"):
-                lg = logging.getLogger(name)
-                lg.addHandler(self._log_handler)
-                if lg.level == logging.NOTSET:  # /log gets INFO lines even without a CLI log setup
-                    lg.setLevel(logging.INFO)
+        recorder = self._recorder = await stack.enter_async_context(
+            RecorderBridge(cfg, self.grid, self.clock, budget, meta))
+        sources: list[CommandSource] = []
+        sinks: list[TickSink] = [recorder]
         if cfg.telemetry.enabled:
-            self._open_telemetry(loop)
-        self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="agv-plan")
-        from agv_runtime.drivers.lms111.client import Lms111Client
+            telemetry = self._telemetry = await stack.enter_async_context(TelemetryBridge(
+                cfg, self.grid, core.global_planner.risk_map.cspace, self.clock, self.counters,
+                info=self._info, diagnostics=self._diagnostics_snapshot))
+            sources.append(telemetry)
+            sinks.append(telemetry)
+        sinks.append(watchdog)
+        assert recorder.recorder is not None
+        self._devices = await stack.enter_async_context(
+            Devices(cfg, recorder.recorder, self.counters, self.clock, budget, watchdog.status, self._can_bus))
+        self._loop = await stack.enter_async_context(
+            ControlLoop(cfg, core, self._devices, sources, sinks, self.clock, self.counters, self.stats, self._observer))
+        return self._loop
 
-        self.lidar = Lms111Client(cfg.lidar, self._on_scan, self._on_lidar_event, clock=self.clock)
-        self._tasks.append(loop.create_task(self.lidar.run(), name="agv-lidar"))
-        self._tasks.append(loop.create_task(self._drive_supervisor(), name="agv-drives"))
-
-    def _open_telemetry(self, loop) -> None:
-        from agv_runtime.telemetry import Telemetry, TelemetryError, map_goal_validator
-        from agv_runtime.telemetry.payloads import config_summary
-
-        cfg = self.cfg
-        cspace = self.core.global_planner.risk_map.cspace
-        grid = self.grid
-
-        def pose_parser(data: bytes):
-            try:
-                return parse_initial_pose(data, grid)
-            except InitialPoseError as exc:
-                raise ValueError(str(exc)) from None
-
-        def info() -> dict:
-            return {"map_id": grid.name, "config": config_summary(cfg), "mode": self.last_output.mode if self.last_output else "starting",
-                    "uptime_ticks": self.tick_index}
-
-        tel = Telemetry(cfg.telemetry, base_dir=cfg.base_dir, goal_validator=map_goal_validator(grid, cspace),
-                        info=info, clock=self.clock, initial_pose_parser=pose_parser, background=True,
-                        wake_per_message=False)
+    async def _until_stopped(self, loop: ControlLoop) -> None:
+        assert self._stop is not None and loop.task is not None
+        stopper = asyncio.ensure_future(self._stop.wait())
         try:
-            tel.open(loop)
-        except TelemetryError as exc:
-            raise StartupError(f"telemetry: {exc}") from None
-        self.telemetry = tel
+            done, _ = await asyncio.wait({loop.task, stopper}, return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            stopper.cancel()
+        if loop.task in done and loop.task.exception() is not None:
+            exc = loop.task.exception()
+            log.error("control loop failed: %s: %s", type(exc).__name__, exc)
+            self.exit_reason = "control loop failed"
+            raise exc  # type: ignore[misc]
 
-    def _recorder_alarm(self, loop):
-        def alarm(reason: str) -> None:  # writer thread
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(log.error, "recorder alarm: %s (driving goes on)", reason)
-        return alarm
+    def _begin_shutdown(self, budget: StopBudget) -> None:
+        budget.start()
+        if self._watchdog is not None:
+            self._watchdog.stopping(self.exit_reason or "shutdown")
 
-    async def _shutdown(self) -> None:
-        t0 = self.clock()
-        budget = self.cfg.control.stop_timeout
-        self.notifier.stopping(f"stopping: {self.exit_reason or 'shutdown'}")
-        for task in self._tasks:
-            if task.get_name() == "agv-control-loop":
-                task.cancel()
-        with contextlib.suppress(BaseException):
-            await asyncio.gather(*[t for t in self._tasks if t.get_name() == "agv-control-loop"], return_exceptions=True)
-        # Wheels first: zero at once, then stop() waits for standstill and disables voltage.
-        stops = []
-        if self.drives is not None and self._drives_started:
-            with contextlib.suppress(Exception):
-                self.drives.command_wheels(0.0, 0.0)
-            stops.append(asyncio.ensure_future(self._stop_drives()))
-        lidar_task = next((t for t in self._tasks if t.get_name() == "agv-lidar"), None)
-        if lidar_task is not None:
-            lidar_task.cancel()  # the client sends sEN LMDscandata 0 and LMCstopmeas
-            stops.append(lidar_task)
-        remaining = max(0.1, budget * 0.7 - (self.clock() - t0))
-        if stops:
-            _, pending = await asyncio.wait(stops, timeout=remaining)
-            for p in pending:
-                p.cancel()
-            if pending:
-                log.warning("shutdown: %d device task(s) did not finish within %.2f s", len(pending), remaining)
-        for task in self._tasks:
-            if not task.done():
-                task.cancel()
-        with contextlib.suppress(BaseException):
-            await asyncio.wait_for(asyncio.gather(*self._tasks, return_exceptions=True), 0.3)
-        if self.drives is not None:
-            with contextlib.suppress(Exception):
-                self.drives.close()
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
-        if self._log_handler is not None:
-            logging.getLogger("agv").removeHandler(self._log_handler)
-            logging.getLogger("agv_runtime.drivers").removeHandler(self._log_handler)
-        if self.recorder is not None:
-            left = max(0.2, budget - (self.clock() - t0) - 0.1)
-            status = await asyncio.to_thread(self.recorder.close, left)
-            if status.dropped:
-                log.warning("recorder dropped %d message(s): %s", status.dropped, dict(status.dropped_by_topic))
-        if self.telemetry is not None:
-            self.telemetry.close()
-        self.notifier.close()
-        log.info("stopped in %.2f s (%s)", self.clock() - t0, self.exit_reason or "shutdown")
-
-    async def _stop_drives(self) -> None:
-        try:
-            await self.drives.stop()
-        except Exception as exc:  # DriveError: a drive did not confirm; it stops itself on comm loss
-            log.warning("drives: %s", exc)
-
-    # ------------------------------------------------------------------ devices
-    async def _drive_supervisor(self) -> None:
-        """Bring the drives up (retrying with a clear message), then supervise them forever."""
-        from agv_runtime.drivers.cia402 import DriveController, DriveError
-
-        cfg = self.cfg
-        while True:
-            self.counters.drive_start_attempts += 1
-            ctl = DriveController(cfg.can, cfg.drives, bus=self._can_bus, clock=self.clock,
-                                  on_frame=self._on_can_frame, on_event=self._on_drive_event)
-            self.drives = ctl
-            try:
-                await ctl.start()
-                self._drives_started = True
-                break
-            except DriveError as exc:
-                log.warning("drives: %s; retrying in %g s", exc, cfg.control.device_retry)
-                self._status(f"starting: drives not up ({exc}); retrying")
-                ctl.close()
-                await asyncio.sleep(cfg.control.device_retry)
-        log.info("drives enabled (%s on %s:%s)", cfg.drives.profile, cfg.can.interface, cfg.can.channel)
-        await ctl.run()
-
-    def _on_scan(self, frame) -> None:
-        seq = self.counters.telegrams
-        self.counters.telegrams += 1
-        self.recorder.record_lidar_telegram(frame.raw, frame.received_at, self.cfg.lidar.dialect, seq=seq)
-        self._latest.frame = frame
-        self._latest.seq = seq
-        self._latest.arrivals += 1
-
-    def _on_lidar_event(self, event) -> None:
-        if event.kind in ("disconnected", "stale"):
-            log.warning("LiDAR %s:%d: %s", self.cfg.lidar.host, self.cfg.lidar.port, event.message)
-        elif event.kind in ("started", "resumed"):
-            log.info("LiDAR: %s", event.message)
-        elif event.kind == "callback_error":
-            log.error("LiDAR: %s", event.message)
-
-    def _on_can_frame(self, direction: str, msg) -> None:
-        now = self.clock()
-        if direction == "rx":
-            # Stamp with the controller's own receipt time, the one its feedback carries, so
-            # replay re-decodes every frame with exactly the stamp the live decoder used.
-            rx_stamp = getattr(self.drives, "last_rx_stamp", None)
-            if rx_stamp is not None:
-                now = rx_stamp
-            seq = self._rx_seq
-            self._rx_seq += 1
-            self.counters.can_rx += 1
-        else:
-            seq = self._tx_seq
-            self._tx_seq += 1
-            self.counters.can_tx += 1
-        self.recorder.record_can_frame(direction, msg, now, seq=seq)
-
-    def _on_drive_event(self, event) -> None:
-        kind = getattr(event.kind, "value", str(event.kind))
-        if kind in ("recovered", "enabled"):
-            log.info("drives: %s", event.message)
-        elif kind not in ("fault", "recovery_failed"):  # those the controller logs itself
-            log.debug("drives: %s", event.message)
-
-    # ------------------------------------------------------------------ the loop
-    async def _control_loop(self) -> None:
-        cfg = self.cfg
-        period = cfg.control.period
-        sched = TickScheduler(period, start=self.clock() + period)
-        while True:
-            await sleep_until(sched.deadline, self.clock, cfg.control.precise_wakeup)
-            woke = self.clock()
-            inp, scan_age, out = self._tick(woke, sched)
-            # Recording and publishing are part of the tick's measured compute time.
-            self._after_tick(inp, out, scan_age, woke, sched.overrun_streak)
-            done = self.clock()
-            timing = sched.complete(woke, done)
-            # The recorder's and the publisher's threads encode and send what this tick handed
-            # them now, between ticks: woken during the tick they would take the GIL from it.
-            self.recorder.kick()
-            if self.telemetry is not None:
-                self.telemetry.kick()
-            self.stats.add(timing, scan_age)
-            self._prev_timing = timing
-            self._report(inp, out, timing, scan_age)
-            if cfg.control.phase_lock and self._latest.frame is not None:
-                sched.phase_lock(self._latest.frame.received_at, 1.0 / cfg.lidar.frequency, cfg.control.phase_lag)
-
-    def _drain_commands(self) -> list[CoreCommand]:
-        out: list[CoreCommand] = []
-        tel = self.telemetry
-        if tel is None or tel.commands is None:
-            return out
-        from agv_runtime.telemetry import GoalCommand, InitialPoseCommand, ReleaseCommand, StopCommand
-
-        while True:
-            try:
-                c = tel.commands.get_nowait()
-            except asyncio.QueueEmpty:
-                break
-            if isinstance(c, GoalCommand):
-                out.append(GoalRequest(c.x, c.y, "zenoh"))
-            elif isinstance(c, StopCommand):
-                out.append(EStop(c.reason or "zenoh cmd/stop"))
-            elif isinstance(c, ReleaseCommand):
-                out.append(Release())
-            elif isinstance(c, InitialPoseCommand):
-                rough = self.cfg.localization.initial_pose_rough if c.rough is None else bool(c.rough)
-                out.append(SetPose(Pose2D(c.x, c.y, c.theta), rough))
-        self.counters.commands += len(out)
-        return out
-
-    def _odometry(self) -> tuple[Optional[WheelOdometry], int]:
-        ctl = self.drives
-        if ctl is None:
-            return None, -1
-        fb = ctl.feedback()
-        if not fb.stamp > 0.0:  # no TPDO yet
-            return None, -1
-        r = self.cfg.drives.wheel_radius
-        if fb.stamp != self._odom_stamp:
-            self._odom_stamp = fb.stamp
-            self._odom_seq += 1
-        return WheelOdometry(fb.stamp, fb.left_pos_rad * r, fb.right_pos_rad * r), self._odom_seq
-
-    def _tick(self, now: float, sched: TickScheduler):
-        core = self.core
-        # Plans finished since the last tick go in first, never mid-tick.
-        delivered = self._ready_plans
-        self._ready_plans = []
-        for outcome in delivered:
-            installs = core.open_job is not None and core.open_job.job_id == outcome.job_id and outcome.plan is not None
-            core.deliver_plan(outcome)
-            self.counters.plans_delivered += 1
-            if installs:
-                self._plan_path = (outcome.plan.path_xy, outcome.plan.key_points_xy)
-                self.recorder.record_plan(outcome.plan.path_xy, outcome.plan.key_points_xy, now)
-        latest = self._latest
-        frame = latest.frame
-        scan = frame.scan if frame is not None else None
-        odom, odom_seq = self._odometry()
-        ctl = self.drives
-        inp = TickInputs(
-            now=now,
-            scan=scan,
-            scan_seq=latest.seq,
-            odometry=odom,
-            odometry_seq=odom_seq,
-            drive_fault=not (ctl is not None and ctl.healthy),
-            lidar_connected=bool(self.lidar is not None and self.lidar.connected),
-            overrun_streak=sched.overrun_streak,
-            commands=tuple(self._drain_commands()),
-        )
-        out = core.tick(inp)
-        if ctl is not None:
-            ctl.command_wheels(out.wheels[0], out.wheels[1])
-        if out.plan_job is not None:
-            self._start_plan(out.plan_job)
-        scan_ref = None if frame is None else tick_record.ScanRef(latest.seq, float(scan.stamp), float(frame.received_at))
-        # Built and encoded on the writer thread from the tick's immutable inputs and outputs.
-        self.recorder.record_tick(functools.partial(_tick_body, self.tick_index, inp, out, scan_ref,
-                                                    self._rx_seq - 1, tuple(delivered)), now)
-        scan_age = None if scan is None else now - scan.stamp
-        return inp, scan_age, out
-
-    def _start_plan(self, job: PlanJob) -> None:
+    @contextlib.contextmanager
+    def _signals(self) -> Iterator[None]:
         loop = asyncio.get_running_loop()
-        self.counters.plans_started += 1
-        if job.reason != "goal":
-            self.counters.replans += 1
-        fut = loop.run_in_executor(self._executor, self.core.compute_plan, job)
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            with contextlib.suppress(ValueError, RuntimeError, NotImplementedError):
+                loop.add_signal_handler(sig, self.request_stop, f"signal {sig.name}")
+        try:
+            yield
+        finally:
+            for sig in (signal.SIGTERM, signal.SIGINT):
+                with contextlib.suppress(Exception):
+                    loop.remove_signal_handler(sig)
 
-        def done(f: asyncio.Future) -> None:
-            if f.cancelled():
-                return
-            exc = f.exception()
-            if exc is not None:  # compute_plan never raises PlanningError; anything else is a bug
-                log.error("plan job %d failed: %s: %s", job.job_id, type(exc).__name__, exc)
-                self._ready_plans.append(PlanOutcome(job.job_id, None, str(exc), type(exc).__name__))
-                return
-            self._ready_plans.append(f.result())
-
-        fut.add_done_callback(done)
-
-    def _after_tick(self, inp: TickInputs, out: TickOutput, scan_age: Optional[float], now: float,
-                    overrun_streak: int) -> None:
-        """Recording, telemetry, sd_notify of one tick. The loop figures exported are this
-        tick's scan age and the previous tick's compute time and jitter (this one is not over)."""
-        rec = self.recorder
-        t = out.now
-        new_scan = inp.scan is not None and inp.scan_seq != getattr(self, "_last_scan_seq", -2)
-        self._last_scan_seq = inp.scan_seq
-        prev = self._prev_timing
-        loop_fig = {"compute_ms": None if prev is None else prev.compute * 1e3,
-                    "jitter_ms": None if prev is None else prev.jitter * 1e3,
-                    "scan_age_ms": None if scan_age is None else scan_age * 1e3,
-                    "overruns": self.stats.overruns, "overrun_streak": overrun_streak, "tick": self.tick_index}
-        for e in out.events:
-            log.info("%s", e)
-        if self._was_allowed and not out.safety.allowed:
-            self.counters.stop_events += 1
-        self._was_allowed = out.safety.allowed
-        rec.record_command(out.command, t, planner_cmd=out.planner_command, wheels=out.wheels, allowed=out.safety.allowed)
-        if out.pose is not None:
-            rec.record_pose(out.pose.pose, t)
-        if new_scan:
-            rec.record_scan(inp.scan)
-        d = out.diagnostics
-        if d is not None:
-            rec.record_diagnostics(d, t)
-            if out.pose is not None and math.isfinite(d.r_win):
-                rec.record_window((out.pose.pose.x, out.pose.pose.y), d.r_win, t, d.subgoal_xy)
-        if self.drives is not None:
-            fb = self.drives.feedback()
-            if fb.stamp > 0.0 and fb.stamp != self._fb_stamp_recorded:
-                self._fb_stamp_recorded = fb.stamp
-                rec.record_wheel_feedback(fb)
-        rec.record_health(out.safety, t, extra={"loop": loop_fig, "mode": out.mode,
-                                                "drives": None if self.drives is None else self.drives.state,
-                                                "lidar_connected": inp.lidar_connected,
-                                                "recorder_dropped": rec.dropped})
-        tel = self.telemetry
-        if tel is not None:
-            self._publish(tel, inp, out, loop_fig, new_scan, now)
-        self._notify(out, overrun_streak, now)
-        self.last_output = out
-
-    def _report(self, inp: TickInputs, out: TickOutput, timing: TickTiming, scan_age: Optional[float]) -> None:
-        index = self.tick_index
-        self.tick_index += 1
-        if self._observer is not None:
-            try:
-                self._observer(TickReport(index, inp, out, timing, scan_age))
-            except Exception as exc:
-                log.error("tick observer failed: %s", exc)
-
-    def _publish(self, tel, inp: TickInputs, out: TickOutput, loop_fig: dict, new_scan: bool, now: float) -> None:
-        goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
-        # The payloads are built on the publisher thread; the tick hands over immutable values.
-        tel.publish_state(functools.partial(_state_body, tel.robot_id, out, time.time(), loop_fig))
-        if new_scan:
-            tel.publish_scan(inp.scan)
-        if self._plan_path is not None:
-            tel.publish_path(self._plan_path[0], self._plan_path[1], out.now, goal)
-        if now - self._last_diag_at >= self.cfg.telemetry.diagnostics_period:
-            self._last_diag_at = now
-            tel.publish_diagnostics(self._diagnostics_snapshot(), out.now)
+    # ------------------------------------------------------------------ reports
+    def _info(self) -> dict:
+        out = self.last_output
+        return {"mode": out.mode if out else "starting", "uptime_ticks": self.tick_index}
 
     def diagnostics(self) -> dict:
         """The runtime's report (loop timing, devices, recorder, counters), JSON-ready."""
@@ -612,15 +251,17 @@ class RuntimeApp:
         """The state :meth:`diagnostics` reports, copied now (cheap, on the loop thread); the
         returned callable builds the report (percentiles, JSON-ready dict) on any thread."""
         lidar_stats = None
-        if self.lidar is not None:
-            s = self.lidar.stats
-            lidar_stats = {"connected": self.lidar.connected, "scans": s.scans, "dropped": s.dropped,
+        client = self.lidar
+        if client is not None:
+            s = client.stats
+            lidar_stats = {"connected": client.connected, "scans": s.scans, "dropped": s.dropped,
                            "stale_events": s.stale_events, "connections": s.connections, "failures": s.failures}
         drives = None
-        if self.drives is not None:
-            f = self.drives.fault
-            drives = {"state": self.drives.state, "healthy": self.drives.healthy,
-                      "fault": None if f is None else f.message, "error_frames": self.drives.error_frames}
+        ctl = self.drives
+        if ctl is not None:
+            f = ctl.fault
+            drives = {"state": ctl.state, "healthy": ctl.healthy,
+                      "fault": None if f is None else f.message, "error_frames": ctl.error_frames}
         c = self.counters
         counters = {"telegrams": c.telegrams, "can_rx": c.can_rx, "can_tx": c.can_tx,
                     "plans_started": c.plans_started, "plans_delivered": c.plans_delivered,
@@ -637,65 +278,39 @@ class RuntimeApp:
 
         return build
 
-    def _notify(self, out: TickOutput, overrun_streak: int, now: float) -> None:
-        n = self.notifier
-        drives_up = self.drives is not None and self.drives.healthy
-        lidar_up = self.lidar is not None and self.lidar.connected
-        if not self._ready_sent and drives_up and lidar_up:
-            self._ready_sent = True
-            log.info("devices up: LiDAR %s:%d streaming, drives enabled; READY", self.cfg.lidar.host, self.cfg.lidar.port)
-            n.ready(self._status_text(out))
-        if self._watchdog_every is not None and self._ready_sent:
-            healthy = (overrun_streak < self.cfg.safety.overrun_streak_limit
-                       and all(not t.done() for t in self._tasks if t.get_name() in ("agv-lidar", "agv-drives")))
-            if healthy and (self._last_ping is None or now - self._last_ping >= self._watchdog_every * 0.5):
-                self._last_ping = now
-                self.counters.watchdog_pings += 1
-                n.watchdog()
-        if self._ready_sent:
-            text = self._status_text(out)
-            if text != self._last_status and now - self._last_status_at >= 1.0:
-                self._status(text)
-                self._last_status_at = now
 
-    def _status_text(self, out: TickOutput) -> str:
-        health = out.safety.health.value
-        reasons = ",".join(out.safety.reason_names())
-        goal = "" if out.goal is None else f" goal=({out.goal[0]:.2f},{out.goal[1]:.2f})"
-        return f"running: mode={out.mode} health={health}{' (' + reasons + ')' if reasons else ''}{goal}"
+class _GcFreeze:
+    """``gc.freeze()`` on request, undone on exit (the objects go back to the collector)."""
 
-    def _status(self, text: str) -> None:
-        self._last_status = text
-        self.notifier.status(text)
+    def __init__(self) -> None:
+        self.frozen = False
+
+    def __enter__(self) -> "_GcFreeze":
+        return self
+
+    def freeze(self) -> None:
+        gc.collect()
+        gc.freeze()
+        self.frozen = True
+
+    def __exit__(self, *exc: object) -> None:
+        if self.frozen:
+            gc.unfreeze()
+            self.frozen = False
 
 
-def _tick_body(index: int, inp: TickInputs, out: TickOutput, scan_ref, can_rx_seq: int,
-               delivered: tuple) -> dict:
-    """The ``/runtime/tick`` body of one tick (run on the recorder's writer thread)."""
-    rec = tick_record.make_record(index, inp, out, scan=scan_ref, odometry_can_rx_seq=can_rx_seq, delivered=delivered)
-    return tick_record.encode(rec)
+@contextlib.contextmanager
+def _switch_interval(interval: float) -> Iterator[None]:
+    """``sys.setswitchinterval`` for the run when ``interval`` > 0 (``control.gil_switch_interval``)."""
+    before = sys.getswitchinterval()
+    if interval > 0.0:
+        sys.setswitchinterval(interval)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(before)
 
 
-def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict) -> dict:
-    """The ``agv/<id>/state`` payload of one tick (run on the telemetry publisher thread)."""
-    from agv_runtime.telemetry.payloads import health_fields, state_payload
-
-    d = out.diagnostics
-    goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
-    extra = {"planner_status": None if d is None else d.status,
-             "measured": None if out.pose is None else {"v": out.pose.v, "omega": out.pose.omega},
-             "loop": loop_fig,
-             "localization": out.localization or None}
-    if out.pose is None:
-        state = state_payload(robot_id, out.now, wall_time, Pose2D(0.0, 0.0, 0.0), out.command, out.mode,
-                              health_fields(out.safety), None, goal, None, extra)
-        state["pose"] = None
-        return state
-    return state_payload(robot_id, out.now, wall_time, out.pose.pose, out.command, out.mode,
-                         health_fields(out.safety), None if d is None or d.subgoal_index < 0 else d.subgoal_index,
-                         goal, out.pose.confidence, extra)
-
-
-async def run_app(cfg: Config, **kw) -> int:
+async def run_app(cfg: Config, **kw: Any) -> int:
     """Build and run a :class:`RuntimeApp` (what `agv run` does inside its event loop)."""
     return await RuntimeApp(cfg, **kw).run()

@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass
 from typing import Any, Mapping, Optional, Sequence
 
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.runtime.core import (
     CancelGoal,
     CoreCommand,
@@ -42,7 +41,7 @@ from agv_runtime.runtime.core import (
     TickInputs,
     TickOutput,
 )
-from agv_runtime.types import Pose2D, Scan
+from agv_runtime.types import Pose2D, Scan, WheelOdometry
 
 TOPIC = "/runtime/tick"
 SCHEMA = "agv.RuntimeTick"

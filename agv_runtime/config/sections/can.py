@@ -84,8 +84,3 @@ class DrivesConfig:
     def max_wheel_rad_s(self) -> float:
         """Wheel speed limit (rad/s at the wheel) implied by ``max_motor_rpm`` and the gear."""
         return self.max_motor_rpm * 2.0 * math.pi / (60.0 * self.gear_ratio)
-
-    @property
-    def heartbeat_timeout(self) -> float:
-        """Silence (s) after which a drive is declared lost."""
-        return self.heartbeat_loss_factor * self.heartbeat_ms / 1000.0

@@ -10,6 +10,7 @@ from agv_runtime.config import load_config
 from agv_runtime.control.kinematics import wheel_speeds
 from agv_runtime.types import VelocityCommand
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, build_profile, wheel_scaling
+from agv_runtime.runtime.device_settings import drive_settings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -20,7 +21,8 @@ def run(args: argparse.Namespace) -> dict:
     out = {}
     for profile in ("cia402", "zlac8015d"):
         cfg = load_config(None, [f"drives.profile={profile}"]).drives
-        p, s = build_profile(cfg), wheel_scaling(cfg)
+        settings = drive_settings(cfg)
+        p, s = build_profile(settings), wheel_scaling(settings)
         cmd = VelocityCommand(0.4, 0.3)
         t = time.perf_counter()
         for _ in range(args.iterations):

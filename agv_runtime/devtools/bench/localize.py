@@ -20,10 +20,9 @@ import time
 import numpy as np
 
 from agv_runtime.config.sections.localization import LocalizationConfig
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.localization.likelihood_field import build_likelihood_field
 from agv_runtime.localization.localizer import N_LEVELS, ScanMatchLocalizer
-from agv_runtime.types import Pose2D
+from agv_runtime.types import Pose2D, WheelOdometry
 from agv_runtime.devtools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
 from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 

@@ -26,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from agv_runtime.drivers.cia402.bus import BusOpenError, open_bus
     from agv_runtime.devtools.mock_drive.drive import MockDrive
+    from agv_runtime.runtime.device_settings import bus_settings
 
     cfg = config_from_args(args)
     can_cfg = cfg.can
@@ -34,7 +35,7 @@ def run(args: argparse.Namespace) -> int:
         can_cfg.validate()
     drives = dataclasses.replace(cfg.drives, profile=args.profile) if args.profile else cfg.drives
     try:
-        bus = open_bus(can_cfg)
+        bus = open_bus(bus_settings(can_cfg))
     except BusOpenError as exc:
         raise CliError(str(exc)) from None
     done = threading.Event()

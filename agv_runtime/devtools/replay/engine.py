@@ -30,11 +30,11 @@ from typing import Callable, Optional
 import numpy as np
 
 from agv_runtime.config import Config
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import PlanJob, RuntimeCore, TickInputs
-from agv_runtime.types import Scan
+from agv_runtime.runtime.device_settings import drive_settings, lidar_settings
+from agv_runtime.types import Scan, WheelOdometry
 from agv_runtime.drivers.lms111 import DecodeError, MountPose, decode_frame
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
 from agv_runtime.devtools.replay.log import LogContents
@@ -95,8 +95,8 @@ class Replayer:
         self.grid = grid
         self.logged_odometry = logged_odometry
         self.core = RuntimeCore(cfg, grid)
-        self.decoder = FeedbackDecoder.from_config(cfg.drives)
-        self.mount = MountPose.from_config(cfg.lidar)
+        self.decoder = FeedbackDecoder.from_settings(drive_settings(cfg.drives))
+        self.mount = MountPose.from_settings(lidar_settings(cfg.lidar))
         self._can_pos = 0
         self._gap_from: Optional[int] = None  # first seq of a gap in /can/rx not closed yet
         self.stamp_only = 0  # ticks whose re-decoded odometry differed from the log only in its stamp

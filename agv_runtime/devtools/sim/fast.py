@@ -293,7 +293,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     sub-steps checked for contact). Replans = plan jobs other than a new goal's; stop events =
     ticks where the safety supervisor gains a stop reason after a tick with none.
     """
-    from agv_runtime.localization.interface import WheelOdometry
+    from agv_runtime.types import WheelOdometry
     from agv_runtime.runtime.core import GoalRequest, TickInputs
     from agv_runtime.devtools.sim.baselines import make_core
 

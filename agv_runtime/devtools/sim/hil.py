@@ -115,8 +115,9 @@ class _InProcessWheels:
 
     def __init__(self, mock, drives_cfg):
         from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, wheel_scaling
+        from agv_runtime.runtime.device_settings import drive_settings
 
-        self.mock, self.scaling = mock, wheel_scaling(drives_cfg)
+        self.mock, self.scaling = mock, wheel_scaling(drive_settings(drives_cfg))
         if drives_cfg.profile == "zlac8015d":
             self.where = {LEFT: (drives_cfg.node_id, 0), RIGHT: (drives_cfg.node_id, 1)}
         else:
@@ -142,12 +143,14 @@ class _SniffedWheels:
     def __init__(self, bus, drives_cfg):
         import can
 
-        from agv_runtime.control.kinematics import EncoderUnwrapper
         from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, build_profile, wheel_scaling
+        from agv_runtime.runtime.device_settings import drive_settings
+        from agv_runtime.wheels import EncoderUnwrapper
 
         self.bus = bus
-        self.profile = build_profile(drives_cfg)
-        self.scaling = wheel_scaling(drives_cfg)
+        settings = drive_settings(drives_cfg)
+        self.profile = build_profile(settings)
+        self.scaling = wheel_scaling(settings)
         self.routes = {t.cob_id: t for node in self.profile.nodes for t in node.tpdos}
         self.unwrap = {LEFT: EncoderUnwrapper(), RIGHT: EncoderUnwrapper()}
         self.sides = (LEFT, RIGHT)
@@ -356,7 +359,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
     with contextlib.suppress(Exception):
         from agv_runtime.devtools.sim.plot import plot_run
 
-        plan = app._plan_path
+        plan = app.plan_path
         png = plot_run(out_dir / f"{scn.name}_hil.png", grid, world=world,
                        planned_path_xy=None if plan is None else plan[0], key_points_xy=None if plan is None else plan[1],
                        track_xy=track[:, 1:3], start=(scn.start.x, scn.start.y), goals=scn.goals,

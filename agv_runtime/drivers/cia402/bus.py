@@ -1,4 +1,4 @@
-"""The python-can bus from ``can.*`` config.
+"""The python-can bus described by :class:`BusSettings` (the shell maps ``can.*`` onto it).
 
 Only the interfaces the project supports are opened: ``socketcan`` (can0, vcan0), ``slcan``
 (USB-CAN adapters through pyserial), ``virtual`` (in-process, tests) and ``remote``
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import can
 
-from agv_runtime.config.sections.can import CanConfig
+from agv_runtime.drivers.cia402.settings import BusSettings
 
 SUPPORTED_INTERFACES = ("socketcan", "slcan", "virtual", "remote")
 
@@ -18,7 +18,7 @@ class BusOpenError(Exception):
     """The configured CAN bus cannot be opened; the message names interface and channel."""
 
 
-def open_bus(cfg: CanConfig) -> can.BusABC:
+def open_bus(cfg: BusSettings) -> can.BusABC:
     """Open the bus ``cfg`` describes; raises :class:`BusOpenError` with a one-line reason."""
     if cfg.interface not in SUPPORTED_INTERFACES:
         raise BusOpenError(f"can.interface {cfg.interface!r} is not supported (use one of {', '.join(SUPPORTED_INTERFACES)})")

@@ -1,12 +1,20 @@
 """DriveController: the two wheel drives over CANopen CiA 402 profile velocity (asyncio shell).
 
-Threads: python-can's Notifier thread receives every frame and hands it, stamped with the
-injected monotonic ``clock``, to the event loop through an inbox that wakes the loop once per
-burst (one ``call_soon_threadsafe`` for the two drives' TPDOs of a period, not one per frame);
-all controller state lives on the loop thread. SDO transfers use canopen's blocking client in worker threads
-(``asyncio.to_thread``), serialised per node; they happen only during bring-up, recovery and
-stop. The per-period path, :meth:`DriveController.command_wheels` (one RPDO per node out) and the
-TPDO decode in, never blocks.
+Parts, each with one lifecycle, entered on the controller's exit stack by :meth:`start` and
+left by :meth:`close`:
+
+* :class:`~agv_runtime.drivers.cia402.link.CanLink`: the bus, canopen's network and python-can's
+  ``Notifier(loop=...)``: every frame in and out is dispatched on the event loop and reported
+  (``on_frame``) with its stamp on the injected clock, the one the feedback carries;
+* :class:`~agv_runtime.drivers.cia402.heartbeat.HeartbeatProducer`: this computer's heartbeat
+  (cia402 with ``comm_loss_ms``), from the first SDO of the bring-up on;
+* per node a :class:`~agv_runtime.drivers.cia402.node.DriveNode`: canopen's NMT master,
+  heartbeat consumer and EMCY consumer, the SDO bring-up.
+
+What stays here is the controller's own job: the per-period path (:meth:`command_wheels`, one
+RPDO per node out; the TPDO decode in, never blocking), supervision (:meth:`supervise`: drive
+heartbeat timeouts, the command timeout, the RPDO keep-alive, recovery) and the fault latch.
+SDO transfers happen only during bring-up, recovery and stop.
 
 Safety: the drives are configured to stop by themselves when this computer goes quiet (0x2000
 on the ZLAC8015D, the 0x1016 heartbeat consumer with 0x6007 on CiA 402 drives); any fault
@@ -17,39 +25,33 @@ recovery is a full re-init that never resumes the old target (can_drive.md §1.3
 from __future__ import annotations
 
 import asyncio
-import collections
+import contextlib
+import functools
 import logging
-import threading
 import time
-from dataclasses import dataclass, field
-from typing import Callable, Optional
+from dataclasses import dataclass
+from typing import Any, Callable, Coroutine, Optional
 
 import can
-import canopen
-from canopen.objectdictionary import ObjectDictionary
 
-from agv_runtime.config.sections.can import CanConfig, DrivesConfig
-from agv_runtime.control.kinematics import saturate_wheels
 from agv_runtime.drivers.cia402 import codec
-from agv_runtime.drivers.cia402.bus import BusOpenError, message, open_bus
-from agv_runtime.drivers.cia402.state_machine import (
-    CW_DISABLE_VOLTAGE,
-    CW_ENABLE_OPERATION,
-    CW_QUICK_STOP,
-    CW_SHUTDOWN,
-    CW_SWITCH_ON,
-    State402,
-    decode_statusword,
-    is_fault,
-)
+from agv_runtime.drivers.cia402.bus import BusOpenError
 from agv_runtime.drivers.cia402.events import DriveError, DriveEvent, DriveFault, EventKind, FaultKind
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
-from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, SIDES, NodeLayout, PdoLayout, SdoCheck, SdoWrite, build_profile, wheel_scaling
+from agv_runtime.drivers.cia402.heartbeat import HeartbeatProducer
+from agv_runtime.drivers.cia402.link import CanLink
+from agv_runtime.drivers.cia402.node import DriveNode
+from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, SIDES, PdoLayout, build_profile, wheel_scaling
+from agv_runtime.drivers.cia402.settings import BusSettings, DriveSettings
+from agv_runtime.drivers.cia402.state_machine import State402, decode_statusword, is_fault
+from agv_runtime.wheels import saturate_wheels
 
 log = logging.getLogger(__name__)
 
-FrameCallback = Callable[[str, can.Message], None]
+FrameCallback = Callable[[str, can.Message, float], None]
 EventCallback = Callable[[DriveEvent], None]
+
+_EVENTS_KEPT = 500
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ class WheelFeedback:
     """Newest drive feedback. Wheel angular speeds (rad/s) and cumulative, wrap-free wheel angles
     (rad) at the wheel after the gear, + = the wheel moves the robot forward. ``stamp`` is the
     receipt time (controller clock, s) of the newest TPDO. ``state`` is the controller state:
-    "idle", "starting", "enabled", "fault", "recovering" or "stopped"."""
+    "idle", "starting", "enabled", "fault", "recovering", "stopping" or "stopped"."""
 
     stamp: float
     left_rad_s: float
@@ -68,91 +70,43 @@ class WheelFeedback:
     fault: Optional[DriveFault]
 
 
-@dataclass
-class _Node:
-    layout: NodeLayout
-    sdo: canopen.sdo.SdoClient
-    lock: asyncio.Lock = field(default_factory=asyncio.Lock)
-    enabled: bool = False
-    fault: Optional[DriveFault] = None
-    nmt_state: Optional[int] = None
-    last_heartbeat: Optional[float] = None
-    op_heartbeat: asyncio.Event = field(default_factory=asyncio.Event)
-    statusword: Optional[int] = None
-
-    @property
-    def node_id(self) -> int:
-        return self.layout.node_id
-
-
-class _Network(canopen.Network):
-    """canopen network whose transmissions are reported to the controller (for recording)."""
-
-    def __init__(self, bus: can.BusABC, on_tx: Callable[[can.Message], None]):
-        super().__init__(bus)
-        self._on_tx = on_tx
-
-    def send_message(self, can_id: int, data: bytes, remote: bool = False) -> None:
-        msg = can.Message(arbitration_id=can_id, data=bytes(data), is_extended_id=False, is_remote_frame=remote)
-        with self.send_lock:
-            self.bus.send(msg)
-        msg.timestamp = time.time()
-        self._on_tx(msg)
-        self.check()
-
-
-class _Receiver(can.Listener):
-    def __init__(self, controller: "DriveController"):
-        self._c = controller
-
-    def on_message_received(self, msg: can.Message) -> None:
-        self._c._from_notifier(msg)
-
-    def on_error(self, exc: Exception) -> None:
-        self._c._from_notifier_error(exc)
-
-
 class DriveController:
     """Brings up, commands and supervises the two wheel drives.
 
-    ``bus``: an open python-can bus (tests, simulator) or None to open ``can_cfg``'s.
-    ``clock``: monotonic seconds, used for every stamp and timeout. ``on_frame(direction, msg)``
-    ("rx"/"tx") and ``on_event(DriveEvent)`` are called on the event-loop thread.
+    ``bus_settings``/``settings``: what to open and how the drives are addressed and supervised
+    (the shell maps ``can.*``/``drives.*`` onto them). ``bus``: an open python-can bus (tests,
+    simulator; not shut down here) or None to open ``bus_settings``'. ``clock``: monotonic
+    seconds, used for every stamp and timeout. ``on_frame(direction, msg, stamp)`` ("rx"/"tx";
+    for "rx" the receipt stamp the feedback decoder used) and ``on_event(DriveEvent)`` are called
+    on the event-loop thread. ``async with DriveController(...)`` is :meth:`start` ...
+    :meth:`stop` + :meth:`close`.
     """
 
     def __init__(
         self,
-        can_cfg: CanConfig,
-        drives_cfg: DrivesConfig,
+        bus_settings: BusSettings,
+        settings: DriveSettings,
         bus: Optional[can.BusABC] = None,
         clock: Callable[[], float] = time.monotonic,
         on_frame: Optional[FrameCallback] = None,
         on_event: Optional[EventCallback] = None,
     ):
-        self.can_cfg = can_cfg
-        self.cfg = drives_cfg
-        self.profile = build_profile(drives_cfg)
-        self.scaling = wheel_scaling(drives_cfg)
-        self._bus = bus
-        self._own_bus = bus is None
+        self.settings = settings
+        self.profile = build_profile(settings)
+        self.scaling = wheel_scaling(settings)
         self._clock = clock
         self._on_frame = on_frame
         self._on_event = on_event
-        self._loop: Optional[asyncio.AbstractEventLoop] = None
-        self._loop_thread: Optional[int] = None
-        # Notifier thread -> loop: (callable, args) in arrival order; one wake-up per burst.
-        self._inbox: collections.deque = collections.deque()
-        self._inbox_scheduled = False
-        self._network: Optional[_Network] = None
-        self._notifier: Optional[can.Notifier] = None
-        self._nodes: list[_Node] = []
-        self._routes: dict[int, tuple[str, _Node, Optional[PdoLayout]]] = {}
+        self._link = CanLink(bus_settings, self._on_rx, self._on_tx if on_frame is not None else None,
+                             self._on_receive_error, bus=bus, clock=clock)
+        self._parts = contextlib.ExitStack()
+        self._nodes: list[DriveNode] = []
+        self._tpdos: dict[int, tuple[DriveNode, PdoLayout]] = {}
         self._state = "idle"
         self._fault: Optional[DriveFault] = None
         self._target = {LEFT: 0, RIGHT: 0}
         # TPDO -> wheel speeds/angles: the pure decoder replay uses too.
         self._decoder = FeedbackDecoder(self.profile, self.scaling)
-        self.last_rx_stamp: Optional[float] = None
         self._last_command = 0.0
         self._last_rpdo = 0.0
         self._last_recovery = 0.0
@@ -177,34 +131,48 @@ class DriveController:
     def fault(self) -> Optional[DriveFault]:
         return self._fault
 
+    @property
+    def last_rx_stamp(self) -> Optional[float]:
+        """Receipt stamp (controller clock, s) of the newest received frame."""
+        return self._link.last_rx_stamp
+
+    async def __aenter__(self) -> "DriveController":
+        try:
+            await self.start()
+        except BaseException:
+            self.close()
+            raise
+        return self
+
+    async def __aexit__(self, *exc: object) -> None:
+        try:
+            await self.stop()
+        except DriveError as err:  # a drive did not confirm; it stops itself on comm loss
+            log.warning("%s", err)
+        finally:
+            self.close()
+
     async def start(self) -> None:
         """Open the bus and bring every drive to Operation enabled; raises :class:`DriveError`."""
-        self._loop = asyncio.get_running_loop()
-        self._loop_thread = threading.get_ident()
         self._state = "starting"
-        if self._bus is None:
-            try:
-                self._bus = open_bus(self.can_cfg)
-            except BusOpenError as exc:
-                self._state = "idle"
-                raise DriveError(str(exc)) from None
-        self._network = _Network(self._bus, self._tx_done)
+        try:
+            self._parts.enter_context(self._link)
+        except BusOpenError as exc:
+            self._state = "idle"
+            raise DriveError(str(exc)) from None
         for layout in self.profile.nodes:
-            remote = canopen.RemoteNode(layout.node_id, ObjectDictionary())
-            self._network.add_node(remote)
-            remote.sdo.RESPONSE_TIMEOUT = self.cfg.sdo_timeout
-            node = _Node(layout, remote.sdo)
+            node = DriveNode.create(layout, self.settings, self._clock)
+            self._link.add_node(node.remote)
+            node.remote.nmt.add_heartbeat_callback(functools.partial(self._on_heartbeat, node))
+            node.remote.emcy.add_callback(functools.partial(self._on_emcy, node))
             self._nodes.append(node)
-            self._routes[codec.HEARTBEAT_BASE + layout.node_id] = ("hb", node, None)
-            self._routes[codec.EMCY_BASE + layout.node_id] = ("emcy", node, None)
             for tpdo in layout.tpdos:
-                self._routes[tpdo.cob_id] = ("tpdo", node, tpdo)
-        self._notifier = can.Notifier(self._bus, [*self._network.listeners, _Receiver(self)], timeout=0.05)
-        self._network.notifier = self._notifier
-        if self.profile.name == "cia402" and self.cfg.comm_loss_ms:
+                self._tpdos[tpdo.cob_id] = (node, tpdo)
+        s = self.settings
+        if self.profile.name == "cia402" and s.comm_loss_ms:
             # From the first SDO on: a drive still watching a previous master's heartbeat (0x1016)
             # must not time out in the middle of this bring-up.
-            self._spawn(self._produce_heartbeat())
+            self._parts.enter_context(HeartbeatProducer(self._send, s.master_node_id, s.master_heartbeat_ms / 1000.0))
         try:
             for node in self._nodes:
                 await self._bring_up(node)
@@ -212,10 +180,8 @@ class DriveController:
             for node in self._nodes:
                 if node.enabled:
                     node.enabled = False
-                    try:
-                        await self._write_controlword(node, CW_DISABLE_VOLTAGE)
-                    except DriveError:
-                        pass
+                    with contextlib.suppress(DriveError):
+                        await node.write_controlword(0x00)
             self._state = "fault"
             raise
         now = self._clock()
@@ -238,7 +204,7 @@ class DriveController:
             return False
         lr = self.scaling.motor_rpm(LEFT, left_rad_s)
         rr = self.scaling.motor_rpm(RIGHT, right_rad_s)
-        lr, rr = saturate_wheels(lr, rr, self.cfg.max_motor_rpm)
+        lr, rr = saturate_wheels(lr, rr, self.settings.max_motor_rpm)
         self._target = {LEFT: self.profile.command_raw(lr), RIGHT: self.profile.command_raw(rr)}
         self._send_rpdos(now)
         return self.healthy
@@ -274,13 +240,14 @@ class DriveController:
         ``supervision_period``. Every one of those deadlines only moves later between two steps
         (a heartbeat, a command, an RPDO sent), so no check fires later than with a fixed period;
         the loop just wakes about 25 times a second instead of 100 at T = 80 ms."""
-        period = self.cfg.supervision_period
+        s = self.settings
+        period = s.supervision_period
         if self._state != "enabled" or self._fault is not None:
             return period
-        due = self._last_rpdo + self.cfg.rpdo_period
+        due = self._last_rpdo + s.rpdo_period
         if any(self._target.values()):
-            due = min(due, self._last_command + self.cfg.command_timeout)
-        timeout = self.cfg.heartbeat_timeout
+            due = min(due, self._last_command + s.command_timeout)
+        timeout = s.heartbeat_timeout
         for node in self._nodes:
             if node.enabled and node.last_heartbeat is not None:
                 due = min(due, node.last_heartbeat + timeout)
@@ -288,27 +255,32 @@ class DriveController:
 
     def supervise(self, now: float) -> None:
         """One supervision step at time ``now`` (what :meth:`run` does every period)."""
-        timeout = self.cfg.heartbeat_timeout
+        s = self.settings
+        timeout = s.heartbeat_timeout
         for node in self._nodes:
             if node.enabled and node.last_heartbeat is not None and now - node.last_heartbeat > timeout:
                 self._report(DriveFault(
                     FaultKind.HEARTBEAT_LOST, node.node_id,
                     f"drive node {node.node_id}: no heartbeat for {now - node.last_heartbeat:.3f} s "
-                    f"(limit {timeout:.3f} s = {self.cfg.heartbeat_loss_factor} x {self.cfg.heartbeat_ms} ms)",
+                    f"(limit {timeout:.3f} s = {s.heartbeat_loss_factor} x {s.heartbeat_ms} ms)",
                     now,
                 ))
-        if any(self._target.values()) and now - self._last_command > self.cfg.command_timeout:
+        if any(self._target.values()) and now - self._last_command > s.command_timeout:
             self._target = {LEFT: 0, RIGHT: 0}
             self._emit(EventKind.COMMAND_TIMEOUT, f"no wheel command for {now - self._last_command:.3f} s: zero")
             self._send_rpdos(now)
-        if self._state != "idle" and now - self._last_rpdo >= self.cfg.rpdo_period:
+        if self._state != "idle" and now - self._last_rpdo >= s.rpdo_period:
             self._send_rpdos(now)
+        if self._state in ("enabled", "recovering") and not self._link.receiving:
+            # A receive error ended python-can's reader (on a file-descriptor bus it goes to the
+            # loop's exception handler instead; heartbeat loss catches that within ~2.5 periods).
+            self._report(DriveFault(FaultKind.BUS_ERROR, None, "CAN receiver stopped", now))
         if (
-            self.cfg.auto_recover
+            s.auto_recover
             and self._state in ("fault", "recovering")
             and any(n.fault is not None for n in self._nodes)
             and (self._recovery is None or self._recovery.done())
-            and now - self._last_recovery >= self.cfg.recovery_interval
+            and now - self._last_recovery >= s.recovery_interval
         ):
             self._last_recovery = now
             self._recovery = asyncio.get_running_loop().create_task(self._recover())
@@ -323,7 +295,7 @@ class DriveController:
         self._target = {LEFT: 0, RIGHT: 0}
         self._send_rpdos(self._clock())
         if was in ("enabled", "fault", "recovering"):
-            end = self._clock() + self.cfg.stop_timeout
+            end = self._clock() + self.settings.stop_timeout
             while self._clock() < end and any(abs(rpm) >= 1.0 for rpm in self._decoder.speeds_rpm()):
                 await asyncio.sleep(0.01)
         errors = []
@@ -333,8 +305,7 @@ class DriveController:
             if lost:
                 continue
             try:
-                await self._write_controlword(node, CW_DISABLE_VOLTAGE)
-                await self._wait_state(node, (State402.SWITCH_ON_DISABLED,))
+                await node.disable()
             except DriveError as exc:
                 errors.append(str(exc))
         self._state = "stopped"
@@ -343,64 +314,26 @@ class DriveController:
             raise DriveError("; ".join(errors))
 
     def close(self) -> None:
-        """Stop receiving; shut the bus down if this controller opened it."""
+        """Stop receiving and the heartbeat; shut the bus down if this controller opened it."""
         self._closed = True
         for task in list(self._background):
             task.cancel()
-        if self._notifier is not None:
-            self._notifier.stop(1.0)
-            self._notifier = None
-        if self._own_bus and self._bus is not None:
-            self._bus.shutdown()
-            self._bus = None
+        if self._recovery is not None and not self._recovery.done():
+            self._recovery.cancel()
+        self._parts.close()
 
-    # ------------------------------------------------------------------ bring-up
-    async def _bring_up(self, node: _Node) -> None:
-        nid = node.node_id
+    # ------------------------------------------------------------------ recovery
+    async def _bring_up(self, node: DriveNode) -> None:
         node.enabled = False
-        self._decoder.restart(node.layout.sides)  # keep the total: odometry continues across a re-init
-        self._send_nmt(codec.NmtCommand.PRE_OPERATIONAL, nid)
-        await self._sdo_read(node, 0x1000, 0, "device type")
-        state = await self._read_state(node)
-        if is_fault(state):
-            await self._write_controlword(node, 0x00)
-            await self._write_controlword(node, 0x80)
-            await self._wait_state(node, (State402.SWITCH_ON_DISABLED,), "fault reset")
-        elif state not in (State402.SWITCH_ON_DISABLED, State402.NOT_READY_TO_SWITCH_ON):
-            await self._write_controlword(node, CW_DISABLE_VOLTAGE)
-            await self._wait_state(node, (State402.SWITCH_ON_DISABLED,), "disable voltage")
-        for step in node.layout.bring_up:
-            if isinstance(step, SdoWrite):
-                await self._sdo_write(node, step.index, step.sub, step.data, step.what)
-            elif isinstance(step, SdoCheck):
-                data = await self._sdo_read(node, step.index, step.sub, step.what)
-                value = codec.unpack_value(data.ljust(4, b"\0") if len(data) < codec.DATA_TYPES[step.dtype][1] else data, step.dtype)
-                if value != step.expected:
-                    raise DriveError(
-                        f"drive node {nid}: {step.what} 0x{step.index:04X}:{step.sub:02X} reads {value}, expected {step.expected}",
-                        DriveFault(FaultKind.STATE_TIMEOUT, nid, "mode not accepted", self._clock()),
-                    )
-        node.op_heartbeat.clear()
-        self._send_nmt(codec.NmtCommand.START, nid)
-        try:
-            await asyncio.wait_for(node.op_heartbeat.wait(), self.cfg.startup_timeout)
-        except asyncio.TimeoutError:
-            msg = (f"drive node {nid}: no Operational heartbeat within {self.cfg.startup_timeout:.2f} s after NMT start "
-                   f"(0x1017 = {self.cfg.heartbeat_ms} ms)")
-            raise DriveError(msg, DriveFault(FaultKind.NEVER_HEARD, nid, msg, self._clock())) from None
-        for cw, want, name in (
-            (CW_SHUTDOWN, State402.READY_TO_SWITCH_ON, "shutdown (0x06)"),
-            (CW_SWITCH_ON, State402.SWITCHED_ON, "switch on (0x07)"),
-            (CW_ENABLE_OPERATION, State402.OPERATION_ENABLED, "enable operation (0x0F)"),
-        ):
-            await self._write_controlword(node, cw)
-            await self._wait_state(node, (want,), name)
-        node.last_heartbeat = self._clock()
-        node.enabled = True
+        # Before the first TPDO of the (re-)init: the next position reading is a new zero, the
+        # total is kept (odometry continues across a re-init, e.g. a drive that rebooted).
+        self._decoder.restart(node.layout.sides)
+        await node.bring_up()
 
     async def _recover(self) -> None:
         faulted = [n for n in self._nodes if n.fault is not None]
         self._state = "recovering"
+        self._link.restart_receiver()  # a receive error ended python-can's reader: the bus may be back
         try:
             for node in faulted:
                 await self._bring_up(node)
@@ -415,59 +348,7 @@ class DriveController:
         self._state = "enabled"
         self._emit(EventKind.RECOVERED, f"drive node(s) {', '.join(str(n.node_id) for n in faulted)} re-initialised")
 
-    async def _read_state(self, node: _Node) -> State402:
-        data = await self._sdo_read(node, 0x6041, 0, "statusword")
-        words = _statuswords(data)
-        node.statusword = words[0]
-        states = [decode_statusword(w) for w in words]
-        for st in states:
-            if is_fault(st):
-                return st
-        return states[0] if all(st is states[0] for st in states) else State402.UNKNOWN
-
-    async def _wait_state(self, node: _Node, wanted: tuple[State402, ...], step: str = "") -> State402:
-        end = self._clock() + self.cfg.state_timeout
-        while True:
-            state = await self._read_state(node)
-            if state in wanted:
-                return state
-            if is_fault(state) and State402.FAULT not in wanted:
-                msg = f"drive node {node.node_id}: statusword 0x{node.statusword:04X} shows {state.value} during {step or 'bring-up'}"
-                raise DriveError(msg, DriveFault(FaultKind.STATUSWORD_FAULT, node.node_id, msg, self._clock(), node.statusword))
-            if self._clock() >= end:
-                msg = (f"drive node {node.node_id}: {step or 'state change'} not confirmed within {self.cfg.state_timeout:.2f} s "
-                       f"(statusword 0x{node.statusword:04X} = {state.value}, wanted {wanted[0].value})")
-                raise DriveError(msg, DriveFault(FaultKind.STATE_TIMEOUT, node.node_id, msg, self._clock(), node.statusword))
-            await asyncio.sleep(0.005)
-
-    async def _write_controlword(self, node: _Node, cw: int) -> None:
-        await self._sdo_write(node, 0x6040, 0, codec.pack_value(cw, "u16"), f"controlword 0x{cw:02X}")
-
-    async def _sdo_write(self, node: _Node, index: int, sub: int, data: bytes, what: str) -> None:
-        await self._sdo(node, node.sdo.download, (index, sub, data), f"write {index:04X}:{sub:02X} ({what})")
-
-    async def _sdo_read(self, node: _Node, index: int, sub: int, what: str) -> bytes:
-        return await self._sdo(node, node.sdo.upload, (index, sub), f"read {index:04X}:{sub:02X} ({what})")
-
-    async def _sdo(self, node: _Node, fn, args, text: str):
-        nid = node.node_id
-        async with node.lock:
-            try:
-                return await asyncio.to_thread(fn, *args)
-            except canopen.SdoAbortedError as exc:
-                msg = f"drive node {nid}: SDO {text} aborted: {codec.abort_text(exc.code)}"
-                raise DriveError(msg, DriveFault(FaultKind.SDO_ABORT, nid, msg, self._clock(), exc.code)) from None
-            except canopen.SdoCommunicationError as exc:
-                msg = f"drive node {nid} does not answer: SDO {text}: {exc} within {self.cfg.sdo_timeout:.2f} s"
-                raise DriveError(msg, DriveFault(FaultKind.NO_ANSWER, nid, msg, self._clock())) from None
-            except can.CanError as exc:
-                msg = f"drive node {nid}: SDO {text}: send failed: {exc}"
-                raise DriveError(msg, DriveFault(FaultKind.SEND_FAILED, None, msg, self._clock())) from None
-
     # ------------------------------------------------------------------ transmit
-    def _send_nmt(self, command: int, node_id: int) -> None:
-        self._send(*codec.nmt_frame(command, node_id))
-
     def _send_rpdos(self, now: float) -> None:
         self._last_rpdo = now
         for node in self._nodes:
@@ -476,121 +357,69 @@ class DriveController:
                 return
 
     def _send(self, cob_id: int, data: bytes) -> bool:
-        if self._bus is None or self._closed:
-            return False  # closed: callbacks still queued on the loop send nothing
-        msg = message(cob_id, data)
         try:
-            with self._network.send_lock:  # one writer at a time (the remote bus is a websocket)
-                self._bus.send(msg)
+            return self._link.send(cob_id, data)
         except can.CanError as exc:
             self._report(DriveFault(FaultKind.SEND_FAILED, None, f"CAN send of 0x{cob_id:03X} failed: {exc}", self._clock()))
             return False
-        msg.timestamp = time.time()
-        self._tx_done(msg)
-        return True
 
-    def _tx_done(self, msg: can.Message) -> None:
-        if self._on_frame is None or self._loop is None:
-            return
-        try:
-            if threading.get_ident() == self._loop_thread:
-                # Sent from the loop (RPDOs, heartbeat): no self-pipe write, no wake-up.
-                self._loop.call_soon(self._on_frame, "tx", msg)
-            else:  # SDO worker threads
-                self._loop.call_soon_threadsafe(self._on_frame, "tx", msg)
-        except RuntimeError:  # loop closed
-            pass
+    def _on_tx(self, msg: can.Message, t: float) -> None:
+        if self._on_frame is not None:
+            self._on_frame("tx", msg, t)
 
-    # ------------------------------------------------------------------ receive
-    def _from_notifier(self, msg: can.Message) -> None:
-        self._to_loop(self._on_rx, msg, self._clock())
-
-    def _from_notifier_error(self, exc: Exception) -> None:
-        t = self._clock()
-        self._to_loop(self._report, DriveFault(FaultKind.BUS_ERROR, None, f"CAN receive failed: {exc}", t))
-
-    def _to_loop(self, fn, *args) -> None:
-        """Notifier thread: queue ``fn(*args)`` for the loop thread, in order. The loop is woken
-        (``call_soon_threadsafe``) only when no drain is pending already."""
-        loop = self._loop
-        if loop is None:
-            return
-        self._inbox.append((fn, args))
-        if not self._inbox_scheduled:
-            self._inbox_scheduled = True
-            try:
-                loop.call_soon_threadsafe(self._drain_inbox)
-            except RuntimeError:  # loop closed while the notifier still runs
-                self._inbox.clear()
-
-    def _drain_inbox(self) -> None:
-        # Cleared before draining: a frame appended from now on schedules another drain.
-        self._inbox_scheduled = False
-        inbox = self._inbox
-        while inbox:
-            fn, args = inbox.popleft()
-            try:
-                fn(*args)
-            except Exception as exc:  # as asyncio would for a callback of its own
-                self._loop.call_exception_handler({"message": f"drive controller: {fn.__name__} failed",
-                                                   "exception": exc})
-
+    # ------------------------------------------------------------------ receive (loop thread)
     def _on_rx(self, msg: can.Message, t: float) -> None:
+        """Every received frame, first of all listeners; heartbeats, EMCYs and SDO answers then
+        go on to canopen (:meth:`_on_heartbeat`, :meth:`_on_emcy`)."""
         if self._closed:
             return
-        # The receipt time the decoder stamps feedback with; an on_frame recorder stores it so
-        # replay re-decodes the frame with the same stamp.
-        self.last_rx_stamp = t
         if self._on_frame is not None:
-            self._on_frame("rx", msg)
+            self._on_frame("rx", msg, t)
         if msg.is_error_frame:
             self._on_error_frame(msg, t)
             return
         if msg.is_extended_id or msg.is_remote_frame:
             return
-        route = self._routes.get(msg.arbitration_id)
-        if route is None:
-            return
-        kind, node, tpdo = route
-        data = bytes(msg.data)
-        if kind == "hb":
-            self._on_heartbeat(node, data, t)
-        elif kind == "emcy":
-            self._on_emcy(node, data, t)
-        else:
-            self._on_tpdo(node, tpdo, data, t)
+        route = self._tpdos.get(msg.arbitration_id)
+        if route is not None:
+            self._on_tpdo(route[0], route[1], bytes(msg.data), t)
 
-    def _on_heartbeat(self, node: _Node, data: bytes, t: float) -> None:
-        state = codec.parse_heartbeat(data)
-        if state is None:
+    def _on_receive_error(self, exc: Exception, t: float) -> None:
+        if not self._closed:
+            self._report(DriveFault(FaultKind.BUS_ERROR, None, f"CAN receive failed: {exc}", t))
+
+    def _on_heartbeat(self, node: DriveNode, state: int) -> None:
+        """canopen's heartbeat consumer: ``state`` is the NMT state byte (toggle bit masked)."""
+        if self._closed:
             return
-        node.last_heartbeat = t
-        node.nmt_state = state
-        if state == codec.NmtState.OPERATIONAL:
-            node.op_heartbeat.set()
-        elif node.enabled:
+        t = self._link.last_rx_stamp if self._link.last_rx_stamp is not None else self._clock()
+        node.heard(state, t)
+        if state != codec.NmtState.OPERATIONAL and node.enabled:
             what = "boot-up (the drive restarted)" if state == codec.NmtState.BOOT_UP else f"NMT state 0x{state:02X}"
             self._report(DriveFault(FaultKind.REBOOTED, node.node_id, f"drive node {node.node_id}: {what}", t, state))
 
-    def _on_emcy(self, node: _Node, data: bytes, t: float) -> None:
-        emcy = codec.parse_emcy(data)
-        if emcy is None:
+    def _on_emcy(self, node: DriveNode, emcy: Any) -> None:
+        """canopen's EMCY consumer: ``emcy`` a :class:`canopen.emcy.EmcyError` (code, register, data)."""
+        if self._closed:
             return
-        if emcy.code == 0:
+        t = self._link.last_rx_stamp if self._link.last_rx_stamp is not None else self._clock()
+        code = int(emcy.code)
+        if code & 0xFF00 == 0:  # 00xx: error reset / no error (CiA 301)
             self._emit(EventKind.EMCY_RESET, f"drive node {node.node_id}: EMCY error reset", node.node_id)
             return
         if not node.enabled:
             # During bring-up or while already faulted: the statusword checks of the (re-)init
             # decide; a stale EMCY (e.g. a previous master's heartbeat loss) is no new fault.
-            self._emit(EventKind.EMCY_INFO, f"drive node {node.node_id}: EMCY {codec.emcy_text(emcy.code)} while not enabled", node.node_id)
+            self._emit(EventKind.EMCY_INFO, f"drive node {node.node_id}: EMCY {codec.emcy_text(code)} while not enabled", node.node_id)
             return
         self._report(DriveFault(
             FaultKind.EMCY, node.node_id,
-            f"drive node {node.node_id}: EMCY {codec.emcy_text(emcy.code)}, error register 0x{emcy.register:02X}, data {emcy.data.hex(' ')}",
-            t, emcy.code,
+            f"drive node {node.node_id}: EMCY {codec.emcy_text(code)}, error register 0x{emcy.register:02X}, "
+            f"data {bytes(emcy.data).hex(' ')}",
+            t, code,
         ))
 
-    def _on_tpdo(self, node: _Node, tpdo: PdoLayout, data: bytes, t: float) -> None:
+    def _on_tpdo(self, node: DriveNode, tpdo: PdoLayout, data: bytes, t: float) -> None:
         values = self._decoder.decode_tpdo(tpdo, data, t)
         if values is None:
             return  # wrong length: not our mapping (yet)
@@ -638,42 +467,27 @@ class DriveController:
                 self._send_rpdos(self._clock())  # zero on every node, the survivor included
             finally:
                 self._sending_zero = False
-        if fault.kind not in (FaultKind.SEND_FAILED, FaultKind.BUS_OFF) and self._loop is not None:
+        if fault.kind not in (FaultKind.SEND_FAILED, FaultKind.BUS_OFF) and self._link.loop is not None:
             for node in new:
                 self._spawn(self._quick_stop(node))
 
-    async def _produce_heartbeat(self) -> None:
-        """This computer's heartbeat (cia402: consumed by the drives through 0x1016 / 0x6007)."""
-        frame = codec.heartbeat_frame(self.cfg.master_node_id, codec.NmtState.OPERATIONAL)
-        while not self._closed:
-            self._send(*frame)
-            await asyncio.sleep(self.cfg.master_heartbeat_ms / 1000.0)
-
-    def _spawn(self, coro) -> None:
+    def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
         self._background.add(task)
         task.add_done_callback(self._background.discard)
 
-    async def _quick_stop(self, node: _Node) -> None:
+    async def _quick_stop(self, node: DriveNode) -> None:
         try:
-            await self._write_controlword(node, CW_QUICK_STOP)
+            await node.quick_stop()
         except DriveError as exc:  # best effort: the drive may be gone
             log.debug("quick stop of node %d failed: %s", node.node_id, exc)
 
     def _emit(self, kind: EventKind, text: str, node_id: Optional[int] = None, fault: Optional[DriveFault] = None) -> None:
         event = DriveEvent(kind, self._clock(), text, node_id, fault)
         self.events.append(event)
-        if len(self.events) > 500:
+        if len(self.events) > _EVENTS_KEPT:
             del self.events[:100]
         if kind in (EventKind.FAULT, EventKind.RECOVERY_FAILED):
             log.warning("%s", text)
         if self._on_event is not None:
             self._on_event(event)
-
-
-def _statuswords(data: bytes) -> tuple[int, ...]:
-    """One statusword, or two (a 32-bit ZLAC 6041: high half left, low half right, §2.1)."""
-    if len(data) >= 4 and data[2:4] != b"\0\0":
-        value = int.from_bytes(data[:4], "little")
-        return (value >> 16, value & 0xFFFF)
-    return (int.from_bytes(data[:2].ljust(2, b"\0"), "little"),)

@@ -13,10 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from agv_runtime.config.sections.can import DrivesConfig
-from agv_runtime.control.kinematics import EncoderUnwrapper, wheel_odometry
-from agv_runtime.localization.interface import WheelOdometry
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, DriveProfile, PdoEntry, PdoLayout, WheelScaling, build_profile, wheel_scaling
+from agv_runtime.drivers.cia402.settings import DriveSettings
+from agv_runtime.types import WheelOdometry
+from agv_runtime.wheels import EncoderUnwrapper, wheel_odometry
 
 
 @dataclass(frozen=True)
@@ -33,7 +33,7 @@ class WheelState:
 
 class FeedbackDecoder:
     """Accumulates TPDO values of the drive ``profile`` (the controller's, or one built from
-    ``drives_cfg``). Feed frames in receipt order."""
+    :class:`DriveSettings` with :meth:`from_settings`). Feed frames in receipt order."""
 
     def __init__(self, profile: DriveProfile, scaling: WheelScaling):
         self.profile = profile
@@ -45,8 +45,8 @@ class FeedbackDecoder:
         self._tpdos: dict[int, PdoLayout] = {t.cob_id: t for n in profile.nodes for t in n.tpdos}
 
     @classmethod
-    def from_config(cls, drives_cfg: DrivesConfig) -> "FeedbackDecoder":
-        return cls(build_profile(drives_cfg), wheel_scaling(drives_cfg))
+    def from_settings(cls, settings: DriveSettings) -> "FeedbackDecoder":
+        return cls(build_profile(settings), wheel_scaling(settings))
 
     def tpdo_layout(self, cob_id: int) -> Optional[PdoLayout]:
         return self._tpdos.get(cob_id)

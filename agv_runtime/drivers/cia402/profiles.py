@@ -21,9 +21,9 @@ import math
 from dataclasses import dataclass
 from typing import Optional
 
-from agv_runtime.config.sections.can import DrivesConfig
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.codec import COB_ID_INVALID, RPDO_BASE, TPDO_BASE, mapping_entry
+from agv_runtime.drivers.cia402.settings import DriveSettings
 
 LEFT, RIGHT = "left", "right"
 SIDES = (LEFT, RIGHT)
@@ -135,7 +135,7 @@ class WheelScaling:
         return self.polarity[side] * counts * 2.0 * math.pi / (self.encoder_cpr * self.gear_ratio)
 
 
-def wheel_scaling(cfg: DrivesConfig) -> WheelScaling:
+def wheel_scaling(cfg: DriveSettings) -> WheelScaling:
     return WheelScaling(cfg.gear_ratio, cfg.encoder_cpr, {LEFT: cfg.left_polarity, RIGHT: cfg.right_polarity})
 
 
@@ -169,7 +169,7 @@ def _disable_pdo(kind: str, number: int, node_id: int) -> SdoWrite:
     return SdoWrite(comm, 1, "u32", COB_ID_INVALID | cob, f"{'RPDO' if rx else 'TPDO'}{number} disabled (unused)")
 
 
-def _cia402_node(cfg: DrivesConfig, node_id: int, side: str) -> NodeLayout:
+def _cia402_node(cfg: DriveSettings, node_id: int, side: str) -> NodeLayout:
     w: list = [SdoWrite(0x1017, 0, "u16", cfg.heartbeat_ms, "producer heartbeat time (ms)")]
     if cfg.comm_loss_ms:
         w.append(SdoWrite(0x1016, 1, "u32", (cfg.master_node_id << 16) | cfg.comm_loss_ms, "consumer heartbeat of the master"))
@@ -197,7 +197,7 @@ def _cia402_node(cfg: DrivesConfig, node_id: int, side: str) -> NodeLayout:
     return NodeLayout(node_id, (side,), tuple(w), rpdo, (t1, t2))
 
 
-def _zlac_node(cfg: DrivesConfig) -> NodeLayout:
+def _zlac_node(cfg: DriveSettings) -> NodeLayout:
     nid = cfg.node_id
     w: list = [
         SdoWrite(0x1017, 0, "u16", cfg.heartbeat_ms, "producer heartbeat time (ms)"),
@@ -232,8 +232,8 @@ def _zlac_node(cfg: DrivesConfig) -> NodeLayout:
     return NodeLayout(nid, (LEFT, RIGHT), tuple(w), rpdo, (t1, t2, t3))
 
 
-def build_profile(cfg: DrivesConfig) -> DriveProfile:
-    """The profile the config asks for, with every bring-up write computed from it."""
+def build_profile(cfg: DriveSettings) -> DriveProfile:
+    """The profile ``cfg`` asks for, with every bring-up write computed from it."""
     if cfg.profile == "zlac8015d":
         return DriveProfile("zlac8015d", (_zlac_node(cfg),), 1.0, 10.0, 1000)
     nodes = (_cia402_node(cfg, cfg.left_node_id, LEFT), _cia402_node(cfg, cfg.right_node_id, RIGHT))

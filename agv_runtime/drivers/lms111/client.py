@@ -26,6 +26,7 @@ from typing import Callable, Optional
 from agv_runtime.drivers.lms111.commands import DataConfig, DeviceStatus, ScanConfig, login_params
 from agv_runtime.drivers.lms111.convert import MountPose, ScanFrame, to_scan
 from agv_runtime.drivers.lms111.scandata import decode_scandata
+from agv_runtime.drivers.lms111.settings import Lms111Settings
 from agv_runtime.drivers.lms111.errors import (
     SCANCFG_ERRORS,
     STLMS_STATES,
@@ -90,13 +91,14 @@ class _Pending:
 class Lms111Client:
     """Streams scans from an LMS111 (real or mock) as :class:`ScanFrame` to ``on_scan``.
 
-    ``cfg`` is a :class:`agv_runtime.config.sections.lidar.LidarConfig`; ``clock`` gives the host
-    time (s) used for ``ScanFrame.received_at`` and the scan stamp.
+    ``cfg`` is the client's :class:`~agv_runtime.drivers.lms111.settings.Lms111Settings` (the shell
+    maps ``lidar.*`` onto it); ``clock`` gives the host time (s) used for
+    ``ScanFrame.received_at`` and the scan stamp.
     """
 
     def __init__(
         self,
-        cfg,
+        cfg: Lms111Settings,
         on_scan: Callable[[ScanFrame], None],
         on_event: Optional[Callable[[LidarEvent], None]] = None,
         clock: Callable[[], float] = time.monotonic,
@@ -105,7 +107,7 @@ class Lms111Client:
         self.on_scan = on_scan
         self.on_event = on_event
         self.clock = clock
-        self.mount = MountPose.from_config(cfg)
+        self.mount = MountPose.from_settings(cfg)
         self.stats = ClientStats()
         self.scan_config: Optional[ScanConfig] = None
         self._connected = False

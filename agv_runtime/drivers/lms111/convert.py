@@ -22,6 +22,7 @@ import numpy as np
 from agv_runtime.types import Scan
 from agv_runtime.drivers.lms111.errors import DecodeError
 from agv_runtime.drivers.lms111.scandata import NO_RETURN_BELOW, Channel, ScanData, decode_scandata
+from agv_runtime.drivers.lms111.settings import Lms111Settings
 from agv_runtime.drivers.lms111.values import Dialect
 
 _DEG = math.pi / 180.0
@@ -39,9 +40,9 @@ class MountPose:
     upside_down: bool = False
 
     @classmethod
-    def from_config(cls, cfg) -> "MountPose":
-        """From a :class:`LidarConfig` (``lidar.mount_x/mount_y/mount_yaw/upside_down``)."""
-        return cls(cfg.mount_x, cfg.mount_y, cfg.mount_yaw, cfg.upside_down)
+    def from_settings(cls, s: "Lms111Settings") -> "MountPose":
+        """From the client's settings (``lidar.mount_x/mount_y/mount_yaw/upside_down``)."""
+        return cls(s.mount_x, s.mount_y, s.mount_yaw, s.upside_down)
 
 
 @dataclass(frozen=True, eq=False)

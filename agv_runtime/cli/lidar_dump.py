@@ -18,6 +18,7 @@ import numpy as np
 
 from agv_runtime.cli import CliError, add_config_arguments, config_from_args
 from agv_runtime.config import ConfigError
+from agv_runtime.drivers.lms111.settings import Lms111Settings
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -56,6 +57,8 @@ def scan_text(frame) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from agv_runtime.runtime.device_settings import lidar_settings
+
     cfg = config_from_args(args).lidar
     changes = {k: v for k, v in (("host", args.host), ("port", args.port), ("dialect", args.dialect)) if v is not None}
     if args.port is not None and not 1 <= args.port <= 65535:
@@ -67,10 +70,10 @@ def run(args: argparse.Namespace) -> int:
         cfg.validate()
     except ConfigError as exc:
         raise CliError(f"lidar.{exc}") from None
-    return asyncio.run(_dump(cfg, args.count, args.json))
+    return asyncio.run(_dump(lidar_settings(cfg), args.count, args.json))
 
 
-async def _dump(cfg, count: int, as_json: bool) -> int:
+async def _dump(cfg: Lms111Settings, count: int, as_json: bool) -> int:
     from agv_runtime.drivers.lms111.client import Lms111Client
     from agv_runtime.drivers.lms111.errors import Lms111Error
 
