@@ -35,6 +35,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "sim": ("agv_runtime.devtools.sim.cli", "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
     "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark: the scenario suite in fast mode, hybrid planner vs two baselines"),
     "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
+    "config": ("agv_runtime.cli.config", "where the shipped configs, maps and scenarios are; the merged config as YAML"),
 }
 
 

@@ -56,3 +56,37 @@ def resolve_path(cfg: Config, value: str | Path) -> Path:
     """A path from the config, relative to the config file's folder."""
     p = Path(value)
     return p if p.is_absolute() else (cfg.base_dir / p)
+
+
+# Keys whose values are file or folder paths; relative ones are relative to the config file's
+# folder (to the working directory without a file).
+PATH_KEYS = (
+    "map.file",
+    "recorder.dir",
+    "telemetry.zenoh.config_file",
+    "telemetry.zenoh.tls.root_ca_certificate",
+    "telemetry.zenoh.tls.certificate",
+    "telemetry.zenoh.tls.private_key",
+)
+
+
+def with_absolute_paths(cfg: Config) -> Config:
+    """``cfg`` with every relative :data:`PATH_KEYS` value resolved against its folder (the same
+    config wherever it is copied to)."""
+
+    def replace(section, dotted: list[str]):
+        import dataclasses
+
+        name = dotted[0]
+        if len(dotted) > 1:
+            return dataclasses.replace(section, **{name: replace(getattr(section, name), dotted[1:])})
+        value = getattr(section, name)
+        if value is None or Path(value).is_absolute():
+            return section
+        return dataclasses.replace(section, **{name: str(resolve_path(cfg, value).resolve())})
+
+    out = cfg
+    for key in PATH_KEYS:
+        attrs = [("global_" if k == "global" else k) for k in key.split(".")]
+        out = replace(out, attrs)
+    return out

@@ -1,4 +1,6 @@
 # The paper's real AGV: SICK LMS111, T = 0.08 s, wheels up to 1.0 m/s.
+# A field engineer's starting point: `agv config show robot.yaml > /etc/agv/robot.yaml` writes
+# every key (defaults filled in) to edit; relative paths are relative to the file's folder.
 robot:
   radius: 0.35
   v_max: 1.0
@@ -20,15 +22,15 @@ can:
   bitrate: 500000
 telemetry:
   robot_id: agv1
-  # Zenoh stays on 127.0.0.1 until a session config is chosen: see config/zenoh/ (robot-lan.json5,
-  # mtls-acl.json5) and set telemetry.zenoh.config_file.
+  # Zenoh stays on 127.0.0.1 until a session config is chosen: see `agv config path zenoh`
+  # (robot-lan.json5, mtls-acl.json5) and set telemetry.zenoh.config_file.
 map:
   # the floor map the robot navigates on (map_server YAML; relative to this file)
   file: /etc/agv/maps/floor.yaml
 mission:
   initial_pose: [0.0, 0.0, 0.0]
 recorder:
-  # systemd's StateDirectory=agv (config/systemd/agv-runtime.service)
+  # systemd's StateDirectory=agv (`agv config path systemd/agv-runtime.service`)
   dir: /var/lib/agv/logs
 drives:
   profile: zlac8015d

@@ -1,8 +1,9 @@
 # The paper's simulation (Sec. 6): robot diameter 0.5 m, 0.5 m/s, 0.8 rad/s, T = 0.05 s.
-# Everything on 127.0.0.1 and the python-can virtual bus.
-# `agv run --config config/sim.yaml` expects `agv mock-lidar` on 127.0.0.1:2111; the drives on
-# the in-process virtual bus are what the HIL harness (agv_runtime/devtools/sim/hil.py) provides; with
-# `agv mock-drive` in another process use python-can-remote:
+# Everything on 127.0.0.1 and the python-can virtual bus. Relative paths are relative to this
+# file's folder (`agv config path`); `agv config show sim.yaml` prints every key.
+# `agv run --config $(agv config path sim.yaml)` expects `agv mock-lidar` on 127.0.0.1:2111; the
+# drives on the in-process virtual bus are what the HIL harness (agv_runtime/devtools/sim/hil.py)
+# provides; with `agv mock-drive` in another process use python-can-remote:
 #   --set can.interface=remote --set can.channel=ws://127.0.0.1:54701/
 robot:
   radius: 0.25
@@ -26,7 +27,8 @@ map:
 mission:
   initial_pose: [2.0, 8.0, 0.0]
 recorder:
-  dir: ../logs
+  # Outside the package (it may be installed read-only); `agv sim` writes to its --out-dir.
+  dir: /tmp/agv-sim-logs
 drives:
   profile: cia402
   left_node_id: 1
