@@ -14,6 +14,8 @@ import functools
 import time
 from typing import Callable, Optional
 
+import numpy as np
+
 from agv_runtime.config import Config
 from agv_runtime.localization.initial_pose import InitialPoseError, parse_initial_pose
 from agv_runtime.planning.grid_map import GridMap
@@ -37,8 +39,8 @@ class TelemetryBridge:
     ``info()``: the live part of the ``agv/<id>/info`` reply; ``diagnostics()``: a snapshot
     callable of the runtime's diagnostics (see RuntimeApp.diagnostics)."""
 
-    def __init__(self, cfg: Config, grid: GridMap, cspace: object, clock: Callable[[], float], counters: RuntimeCounters,
-                 info: Callable[[], dict], diagnostics: Callable[[], Callable[[], dict]]):
+    def __init__(self, cfg: Config, grid: GridMap, cspace: Optional[np.ndarray], clock: Callable[[], float],
+                 counters: RuntimeCounters, info: Callable[[], dict], diagnostics: Callable[[], Callable[[], dict]]):
         self._cfg = cfg
         self._grid = grid
         self._cspace = cspace
