@@ -36,6 +36,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark: the scenario suite in fast mode, hybrid planner vs two baselines"),
     "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
     "config": ("agv_runtime.cli.config", "where the shipped configs, maps and scenarios are; the merged config as YAML"),
+    "vda5050": ("agv_runtime.fleet.vda5050.cli", "a small VDA 5050 master over MQTT: send-order FILE.yaml, watch"),
 }
 
 

@@ -9,7 +9,9 @@ context manager with one lifecycle, are entered in this order on one
    first thing at shutdown, the socket closed last;
 2. :class:`~agv_runtime.runtime.recorder_bridge.RecorderBridge`: the MCAP log (finished on exit);
 3. :class:`~agv_runtime.runtime.telemetry_bridge.TelemetryBridge` (``telemetry.enabled``): Zenoh
-   state out, remote commands in (closed on exit);
+   state out, remote commands in (closed on exit); then the VDA 5050 adapter
+   (``vda5050.enabled``, :mod:`agv_runtime.fleet.vda5050.adapter`): orders in, state out over MQTT
+   (OFFLINE and disconnect on exit);
 4. :class:`~agv_runtime.runtime.devices.Devices`: the LMS111 client and the CAN drives with
    their supervision (wheels zeroed and disabled, LiDAR stream stopped on exit);
 5. :class:`~agv_runtime.runtime.control_loop.ControlLoop`: the tick, global planning in a
@@ -35,7 +37,7 @@ import os
 import signal
 import sys
 import time
-from typing import Any, Callable, Iterator, Mapping, Optional
+from typing import Any, AsyncIterator, Callable, Iterator, Mapping, Optional
 
 from agv_runtime.config import Config, ConfigError, resolve_path
 from agv_runtime.planning.global_planner import warm_up
@@ -115,6 +117,7 @@ class RuntimeApp:
         self._devices: Optional[Devices] = None
         self._loop: Optional[ControlLoop] = None
         self._stop: Optional[asyncio.Event] = None  # created on the loop in run()
+        self.vda5050: Any = None  # the VDA 5050 adapter (vda5050.enabled)
         self.exit_reason = ""
 
     # ------------------------------------------------------------------ what observers read
@@ -199,6 +202,10 @@ class RuntimeApp:
                 info=self._info, diagnostics=self._diagnostics_snapshot))
             sources.append(telemetry)
             sinks.append(telemetry)
+        if cfg.vda5050.enabled:
+            self.vda5050 = await stack.enter_async_context(_vda5050(cfg, self.grid, core))
+            sources.append(self.vda5050)
+            sinks.append(self.vda5050)
         sinks.append(watchdog)
         assert recorder.recorder is not None
         self._devices = await stack.enter_async_context(
@@ -270,13 +277,32 @@ class RuntimeApp:
         stats = self.stats.snapshot()
         recorder = None if self.recorder is None else self.recorder.status
         mode = None if self.last_output is None else self.last_output.mode
+        vda = None if self.vda5050 is None else self.vda5050.status()
 
         def build() -> dict:
             return {"loop": stats.summary(), "lidar": lidar_stats, "drives": drives,
                     "recorder": None if recorder is None else recorder.as_dict(),
-                    "counters": counters, "mode": mode}
+                    "counters": counters, "mode": mode, "vda5050": vda}
 
         return build
+
+
+@contextlib.asynccontextmanager
+async def _vda5050(cfg: Config, grid: GridMap, core: RuntimeCore) -> AsyncIterator[Any]:
+    """The VDA 5050 adapter (MQTT), its broker problems at start one line (StartupError)."""
+    from agv_runtime.fleet.vda5050.adapter import Vda5050Adapter
+    from agv_runtime.fleet.vda5050.mqtt import Vda5050Error
+
+    try:
+        adapter = Vda5050Adapter(cfg, grid, core)
+        await adapter.__aenter__()
+    except Vda5050Error as exc:
+        raise StartupError(str(exc)) from None
+    try:
+        yield adapter
+    finally:
+        with contextlib.suppress(Exception):
+            await adapter.__aexit__(None, None, None)
 
 
 class _GcFreeze:

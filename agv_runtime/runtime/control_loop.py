@@ -122,7 +122,7 @@ class ControlLoop:
         odom, odom_seq = drives.odometry(fb)
         commands: list[CoreCommand] = []
         for source in self._sources:
-            commands.extend(source.commands())
+            commands.extend(source.commands(now))
         inp = TickInputs(
             now=now,
             scan=scan,

@@ -7,8 +7,9 @@ shutdown, within one :class:`StopBudget`). Per tick the control loop asks every
 tick's :class:`TickFacts` after it (recording, telemetry, sd_notify...); ``between_ticks`` runs
 after the tick's compute time is taken, where a part may wake its own threads.
 
-A new part (e.g. a fleet interface) is a class with these methods and ``__aenter__/__aexit__``;
-RuntimeApp enters it and lists it as a source and/or sink: a few lines in ``RuntimeApp._compose``.
+A new part (the VDA 5050 adapter is one) is a class with these methods and
+``__aenter__/__aexit__``; RuntimeApp enters it and lists it as a source and/or sink: a few lines
+in ``RuntimeApp._compose``.
 Parts run on the event-loop thread and must be quick in ``commands``/``on_tick``; anything slow
 goes to a thread of their own.
 """
@@ -60,8 +61,8 @@ class TickFacts:
 
 
 class CommandSource(Protocol):
-    def commands(self) -> Sequence[CoreCommand]:
-        """Commands received since the last tick, in order (drained)."""
+    def commands(self, now: float) -> Sequence[CoreCommand]:
+        """Commands received since the last tick, in order (drained); ``now`` is the tick's time."""
         ...
 
 

@@ -78,7 +78,7 @@ class TelemetryBridge:
             self.telemetry.close()
 
     # ------------------------------------------------------------------ commands in
-    def commands(self) -> list[CoreCommand]:
+    def commands(self, now: float) -> list[CoreCommand]:
         out: list[CoreCommand] = []
         tel = self.telemetry
         if tel is None or tel.commands is None:
