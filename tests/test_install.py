@@ -76,8 +76,10 @@ class Installed:
 
 def _pip(*args: str, cwd: Path, check: bool = True, timeout: float = 900) -> subprocess.CompletedProcess:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
-    return subprocess.run([sys.executable, "-m", "pip", "--disable-pip-version-check", *args], cwd=cwd, env=env,
-                          capture_output=True, text=True, timeout=timeout, check=check)
+    out = subprocess.run([sys.executable, "-m", "pip", "--disable-pip-version-check", *args], cwd=cwd, env=env,
+                         capture_output=True, text=True, timeout=timeout)
+    assert not check or out.returncode == 0, f"pip {' '.join(args)}: exit {out.returncode}\n{out.stderr[-3000:]}"
+    return out
 
 
 def _fill_wheelhouse(wheel: Path, cwd: Path) -> None:
