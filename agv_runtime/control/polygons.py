@@ -18,7 +18,7 @@ from typing import Sequence
 import numpy as np
 from numba import njit
 
-from agv_runtime.control.polygon_check import polygon_problem
+from agv_runtime.config.polygon_check import polygon_problem
 
 __all__ = ["ConvexPolygon", "PolygonStack", "as_points", "polygon_problem"]
 

@@ -343,7 +343,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     ``failed`` (the core's mode ``failed``: it gave the goal up), with the runtime's reason in
     ``extra["failure_reason"]``.
     """
-    from agv_runtime.localization.interface import WheelOdometry
+    from agv_runtime.types import WheelOdometry
     from agv_runtime.runtime.core import GoalRequest, TickInputs
     from agv_runtime.devtools.sim.baselines import make_core
 

@@ -2,8 +2,9 @@
 
 ``async with Vda5050Adapter(cfg, grid, core) as vda:`` connects to the broker (paho's thread)
 and starts the publisher thread; the control loop then calls ``vda.commands(now)`` before each
-tick, ``vda.observe(out, now)`` after it and ``vda.kick()`` between ticks; leaving the block
-publishes OFFLINE and disconnects. Route checks of new orders run on their own worker thread
+tick, ``vda.on_tick(tick)`` (``observe(out, now)``) after it and ``vda.between_ticks()``
+(``kick()``) between ticks (a CommandSource and TickSink of agv_runtime.runtime.parts); leaving
+the block publishes OFFLINE and disconnects. Route checks of new orders run on their own worker thread
 with the core's global planner (read-only, thread-safe). Nothing here waits on the network.
 """
 
@@ -49,9 +50,16 @@ class Vda5050Adapter:
         self.transport.close(self.close_timeout)
         self.routes.close()
 
-    # The control loop's three calls (see Vda5050Bridge).
+    # The control loop's three calls (see Vda5050Bridge); as a part of the runtime
+    # (agv_runtime.runtime.parts): a CommandSource and a TickSink.
     def commands(self, now: float) -> tuple:
         return self.bridge.commands(now)
+
+    def on_tick(self, tick) -> None:
+        self.bridge.observe(tick.output, tick.now)
+
+    def between_ticks(self) -> None:
+        self.bridge.kick()
 
     def observe(self, out, now: float) -> None:
         self.bridge.observe(out, now)
