@@ -16,7 +16,8 @@ import base64
 import dataclasses
 import enum
 import math
-from typing import Any, Iterable, Mapping
+from collections.abc import Iterable, Mapping
+from typing import Any
 
 import numpy as np
 import orjson

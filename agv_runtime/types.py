@@ -30,7 +30,7 @@ class Pose2D:
     y: float
     theta: float
 
-    def compose(self, other: "Pose2D") -> "Pose2D":
+    def compose(self, other: Pose2D) -> Pose2D:
         """self ⊕ other: ``other`` expressed in this pose's frame, mapped to the parent frame."""
         c, s = math.cos(self.theta), math.sin(self.theta)
         return Pose2D(
@@ -39,7 +39,7 @@ class Pose2D:
             float(wrap_angle(self.theta + other.theta)),
         )
 
-    def inverse(self) -> "Pose2D":
+    def inverse(self) -> Pose2D:
         c, s = math.cos(self.theta), math.sin(self.theta)
         return Pose2D(-c * self.x - s * self.y, s * self.x - c * self.y, float(wrap_angle(-self.theta)))
 
@@ -121,7 +121,7 @@ class Scan:
         range_max: float = 20.0,
         range_min: float = 0.05,
         intensities: Optional[np.ndarray] = None,
-    ) -> "Scan":
+    ) -> Scan:
         """Build a scan from raw ranges; NaN, non-finite, < range_min or > range_max are no return."""
         r = np.asarray(ranges, dtype=np.float64)
         valid = np.isfinite(r) & (r >= range_min) & (r <= range_max)

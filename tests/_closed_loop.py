@@ -51,7 +51,7 @@ class World:
         self.cells_xy = np.stack([(i + 0.5) * self.res, (j + 0.5) * self.res], axis=1)
 
     @classmethod
-    def box(cls, width, height, res=0.05) -> "World":
+    def box(cls, width, height, res=0.05) -> World:
         occ = np.zeros((int(round(height / res)), int(round(width / res))), bool)
         occ[0, :] = occ[-1, :] = True
         occ[:, 0] = occ[:, -1] = True
@@ -62,7 +62,7 @@ class World:
         self.occ[int(round(y0 / r)):int(round(y1 / r)), int(round(x0 / r)):int(round(x1 / r))] = True
         self.__post_init__()
 
-    def copy(self) -> "World":
+    def copy(self) -> World:
         return World(self.occ.copy(), self.res)
 
     def grid(self) -> GridMap:

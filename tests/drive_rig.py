@@ -11,9 +11,9 @@ import can
 from can.interfaces.virtual import VirtualBus
 
 from agv_runtime.config import load_config
+from agv_runtime.devtools.mock_drive import MockDrive
 from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
-from agv_runtime.devtools.mock_drive import MockDrive
 
 # Short timeouts so every fault path runs in well under a second (heartbeat loss after 250 ms).
 FAST = [
@@ -54,7 +54,7 @@ class Rig:
         self.events = []
         self.run_task = None
 
-    async def __aenter__(self) -> "Rig":
+    async def __aenter__(self) -> Rig:
         self.sniffer_bus = can.Bus(interface="virtual", channel=self.channel)
         self.sniff = Collector()
         self.sniffer = can.Notifier(self.sniffer_bus, [self.sniff], timeout=0.05)

@@ -39,7 +39,7 @@ class Broker:
         self.host = "127.0.0.1"
         self.proc: Optional[subprocess.Popen] = None
 
-    def start(self) -> "Broker":
+    def start(self) -> Broker:
         exe = mosquitto_binary()
         if exe is None:
             pytest.skip("mosquitto is not installed (apt-get install -y mosquitto; .ci/run does it)")

@@ -21,30 +21,31 @@ reproducible.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import can
 import numpy as np
 
 from agv_runtime.config import Config, load_config
+from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
+from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
+from agv_runtime.devtools.sim.world import BoxObstacle, World
+from agv_runtime.drivers.cia402 import codec
+from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
+from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT
+from agv_runtime.drivers.lms111 import MountPose, decode_frame, encode_scandata
+from agv_runtime.drivers.lms111.commands import FOV_START
+from agv_runtime.drivers.lms111.scandata import Channel, ScanData
 from agv_runtime.planning.map_io import load_map
 from agv_runtime.recorder import McapRecorder
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import CoreCommand, GoalRequest, RuntimeCore, TickInputs
+from agv_runtime.runtime.device_settings import drive_settings, lidar_settings
 from agv_runtime.runtime.run_metadata import run_metadata
 from agv_runtime.types import Pose2D
-from agv_runtime.drivers.lms111 import MountPose, decode_frame, encode_scandata
-from agv_runtime.drivers.lms111.commands import FOV_START
-from agv_runtime.drivers.lms111.scandata import Channel, ScanData
-from agv_runtime.drivers.cia402 import codec
-from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
-from agv_runtime.runtime.device_settings import drive_settings, lidar_settings
-from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT
-from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
-from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
-from agv_runtime.devtools.sim.world import BoxObstacle, World
 
 REPO = Path(__file__).resolve().parents[1]
 HALL = REPO / "config" / "scenarios" / "maps" / "hall.yaml"

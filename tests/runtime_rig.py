@@ -12,10 +12,10 @@ from pathlib import Path
 import can
 
 from agv_runtime.config import load_config
-from agv_runtime.runtime.app import RuntimeApp
+from agv_runtime.devtools.loopback import free_port
 from agv_runtime.devtools.mock_drive import MockDrive
 from agv_runtime.devtools.mock_lidar import MockLms111, room_profile
-from agv_runtime.devtools.loopback import free_port
+from agv_runtime.runtime.app import RuntimeApp
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -57,7 +57,7 @@ class AppRig:
         self.source = source or room_profile(left=2.0, right=2.0, front=6.0, back=1.5)
         self.reports = []
 
-    async def __aenter__(self) -> "AppRig":
+    async def __aenter__(self) -> AppRig:
         self.lidar = MockLms111("127.0.0.1", 0, "cola-a", 50.0, 0.5, source=self.source)
         await self.lidar.start()
         self.channel = f"rt-{uuid.uuid4().hex[:10]}"

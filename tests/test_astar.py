@@ -9,7 +9,16 @@ from hypothesis import strategies as st
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
-from agv_runtime.planning.astar import _Workspace, _grown_f8, _grown_i8, _search, _trace_path, astar, astar_core, astar_reference
+from agv_runtime.planning.astar import (
+    _grown_f8,
+    _grown_i8,
+    _search,
+    _trace_path,
+    _Workspace,
+    astar,
+    astar_core,
+    astar_reference,
+)
 
 
 def _oracle_cost(risk: np.ndarray, start, goal) -> float:

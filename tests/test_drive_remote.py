@@ -13,9 +13,9 @@ from pathlib import Path
 import pytest
 
 from agv_runtime.config import load_config
+from agv_runtime.devtools.loopback import free_port, wait_port
 from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
-from agv_runtime.devtools.loopback import free_port, wait_port
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
 

@@ -7,10 +7,10 @@ from pathlib import Path
 import pytest
 
 from agv_runtime.config import load_config
+from agv_runtime.devtools.mock_drive import MockDrive
 from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.drivers.cia402.bus import open_bus
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
-from agv_runtime.devtools.mock_drive import MockDrive
 
 pytestmark = [
     pytest.mark.vcan,

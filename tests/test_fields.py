@@ -21,7 +21,8 @@ from agv_runtime.control.kinematics import odometry_velocity
 from agv_runtime.control.polygons import ConvexPolygon, polygon_problem
 from agv_runtime.control.safety import Health, SafetyInputs, SafetySupervisor, StopReason
 from agv_runtime.localization.interface import WheelOdometry
-from agv_runtime.types import STOP, VelocityCommand as V
+from agv_runtime.types import STOP
+from agv_runtime.types import VelocityCommand as V
 
 REPO = Path(__file__).resolve().parents[1]
 R = 0.25  # robot radius of config/sim.yaml (m)
@@ -405,11 +406,11 @@ def test_measured_speed_from_consecutive_wheel_odometry():
 # ----------------------------------------------------------------------------- inside RuntimeCore
 def closed_loop(extra=(), ticks=60):
     """The hall, a goal 12 m straight ahead in free space; yields (core, cfg, tick function)."""
-    from agv_runtime.planning.map_io import load_map
-    from agv_runtime.runtime.core import GoalRequest, RuntimeCore, TickInputs
     from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
     from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
     from agv_runtime.devtools.sim.world import World
+    from agv_runtime.planning.map_io import load_map
+    from agv_runtime.runtime.core import GoalRequest, RuntimeCore, TickInputs
     from agv_runtime.types import Pose2D
 
     cfg = load_config(REPO / "config" / "sim.yaml", ["mission.initial_pose=[2.0, 8.0, 0.0]", *extra])

@@ -6,7 +6,6 @@ from __future__ import annotations
 import json
 import math
 
-
 from agv_runtime.cli import main
 from agv_runtime.runtime import tick_record
 from agv_runtime.runtime.core import GoalRequest, Pause, Resume

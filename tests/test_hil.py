@@ -15,14 +15,14 @@ import pytest
 from mcap.reader import make_reader
 
 from agv_runtime.control.safety import StopReason
+from agv_runtime.devtools.sim.hil import HilError, hil_config, run_hil
+from agv_runtime.devtools.sim.scenario import load_scenario, scenario_config
+from agv_runtime.drivers.lms111 import MountPose, decode_frame
 from agv_runtime.planning.map_io import load_map
 from agv_runtime.recorder import CHANNELS
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import RuntimeCore
-from agv_runtime.drivers.lms111 import MountPose, decode_frame
 from agv_runtime.runtime.device_settings import lidar_settings
-from agv_runtime.devtools.sim.hil import HilError, hil_config, run_hil
-from agv_runtime.devtools.sim.scenario import load_scenario, scenario_config
 
 REPO = Path(__file__).resolve().parents[1]
 SCENARIO = REPO / "tests" / "data" / "hil_short.yaml"

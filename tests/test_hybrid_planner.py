@@ -40,7 +40,7 @@ def drive_around_box(kset, max_steps=700):
     return cfg, world, run_loop(hp, world, Pose2D(1.0, 2.5, 0.0), max_steps)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def full_run(kset):
     """One full run per parameter set, shared by the tests that only read it."""
     return drive_around_box(kset)

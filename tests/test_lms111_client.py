@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 from agv_runtime.config.sections.lidar import LidarConfig
+from agv_runtime.devtools.mock_lidar import MockFaults, MockLms111, fixed_profile, replay_capture
 from agv_runtime.drivers.lms111.client import Lms111Client
-from agv_runtime.drivers.lms111.settings import Lms111Settings
-from agv_runtime.runtime.device_settings import lidar_settings
 from agv_runtime.drivers.lms111.errors import LidarError, ReplyTimeout, SopasError, StartupError
 from agv_runtime.drivers.lms111.scandata import decode_scandata
-from agv_runtime.devtools.mock_lidar import MockFaults, MockLms111, fixed_profile, replay_capture
+from agv_runtime.drivers.lms111.settings import Lms111Settings
+from agv_runtime.runtime.device_settings import lidar_settings
 
 SAMPLES = Path(__file__).parent / "data" / "lms111_samples"
 DIALECTS = ["cola-a", "cola-b"]
@@ -40,7 +40,7 @@ class Harness:
         self.client = Lms111Client(cfg, self.frames.append, self.events.append)
         self.task: asyncio.Task | None = None
 
-    def start(self, once: bool = False) -> "Harness":
+    def start(self, once: bool = False) -> Harness:
         self.task = asyncio.ensure_future(self.client.run_once() if once else self.client.run())
         return self
 

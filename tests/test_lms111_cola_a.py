@@ -14,14 +14,23 @@ from unittest import mock
 
 import numpy as np
 import pytest
+from cola_a_reference import ReferenceColaAReader
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import agv_runtime.drivers.lms111.scandata as scandata
-from cola_a_reference import ReferenceColaAReader
 from agv_runtime.drivers.lms111.errors import DecodeError
 from agv_runtime.drivers.lms111.framing import wrap_frame
-from agv_runtime.drivers.lms111.scandata import Channel, DeviceTime, Encoder, EventInfo, Position, ScanData, decode_scandata, encode_scandata
+from agv_runtime.drivers.lms111.scandata import (
+    Channel,
+    DeviceTime,
+    Encoder,
+    EventInfo,
+    Position,
+    ScanData,
+    decode_scandata,
+    encode_scandata,
+)
 from agv_runtime.drivers.lms111.values import ColaAReader
 
 SAMPLES = Path(__file__).parent / "data" / "lms111_samples"

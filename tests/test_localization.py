@@ -15,14 +15,14 @@ import pytest
 
 from agv_runtime.config import ConfigError, load_config
 from agv_runtime.config.sections.localization import LocalizationConfig
+from agv_runtime.devtools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
+from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 from agv_runtime.localization.likelihood_field import likelihood_field_for
 from agv_runtime.localization.localizer import ScanMatchLocalizer, make_pose_estimator
 from agv_runtime.localization.odometry_estimator import OdometryEstimator
 from agv_runtime.localization.scan_matcher import CorrelativeScanMatcher, SearchWindow
 from agv_runtime.planning.grid_map import OCCUPIED, GridMap
 from agv_runtime.types import Pose2D, Scan, WheelOdometry
-from agv_runtime.devtools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
-from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 
 TRACK = 0.4
 CFG = LocalizationConfig(method="scan_match")

@@ -8,9 +8,9 @@ import canopen
 import pytest
 from canopen.objectdictionary import ObjectDictionary
 
+from agv_runtime.devtools.mock_drive import MockDrive
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.state_machine import State402
-from agv_runtime.devtools.mock_drive import MockDrive
 
 
 @pytest.fixture

@@ -6,12 +6,12 @@ import asyncio
 
 import pytest
 
+from agv_runtime.devtools.mock_lidar import MockLms111
 from agv_runtime.drivers.lms111.commands import DataConfig, OutputRange, ScanConfig, login_params
 from agv_runtime.drivers.lms111.framing import make_framer, wrap_frame
 from agv_runtime.drivers.lms111.scandata import decode_scandata
 from agv_runtime.drivers.lms111.telegram import build_telegram, parse_telegram
 from agv_runtime.drivers.lms111.values import i32, u8, u16, u32
-from agv_runtime.devtools.mock_lidar import MockLms111
 
 DIALECTS = ["cola-a", "cola-b"]
 

@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
+from agv_runtime.devtools.loopback import free_port
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.telemetry import GoalCommand, ReleaseCommand, StopCommand, Telemetry, map_goal_validator, payloads
 from agv_runtime.types import Pose2D, VelocityCommand
-from agv_runtime.devtools.loopback import free_port
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -43,7 +43,7 @@ class Robot:
         self._error: BaseException | None = None
         self._thread = threading.Thread(target=self._main, daemon=True)
 
-    def __enter__(self) -> "Robot":
+    def __enter__(self) -> Robot:
         self._thread.start()
         assert self._ready.wait(10.0), "robot telemetry did not open"
         if self._error:
@@ -111,9 +111,10 @@ def test_monitor_once_shows_the_robot_the_test_runs():
 
 
 def test_monitor_sees_every_robot_and_a_robot_going_offline():
+    import argparse
+
     from agv_runtime.devtools.monitor.connection import open_client
     from agv_runtime.devtools.monitor.monitor_cli import Monitor, add_arguments
-    import argparse
 
     p1, p2 = free_port(), free_port()
     parser = argparse.ArgumentParser()

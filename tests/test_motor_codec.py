@@ -5,10 +5,10 @@ import math
 import pytest
 
 from agv_runtime.config import load_config
-from agv_runtime.runtime.device_settings import drive_settings
 from agv_runtime.drivers.cia402 import codec
-from agv_runtime.drivers.cia402.state_machine import State402, apply_controlword, decode_statusword, statusword_for
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, SdoCheck, SdoWrite, build_profile, wheel_scaling
+from agv_runtime.drivers.cia402.state_machine import State402, apply_controlword, decode_statusword, statusword_for
+from agv_runtime.runtime.device_settings import drive_settings
 
 S = State402
 

@@ -8,10 +8,9 @@ import math
 import pytest
 
 from agv_runtime.control.kinematics import wheel_odometry
-from agv_runtime.runtime.device_settings import drive_settings
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
+from agv_runtime.runtime.device_settings import drive_settings
 from tests.drive_rig import Rig
-
 
 
 @pytest.mark.parametrize("profile", ["cia402", "zlac8015d"])

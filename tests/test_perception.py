@@ -11,6 +11,8 @@ import pytest
 
 from agv_runtime.config import ConfigError, load_config
 from agv_runtime.config.sections.perception import TrackingConfig
+from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
+from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
 from agv_runtime.perception import MapExplainer, Tracker, make_tracker, pose_at, predict
 from agv_runtime.perception.clustering import candidates, cluster_returns
 from agv_runtime.perception.explain import explained
@@ -18,8 +20,6 @@ from agv_runtime.perception.kalman import predict_reference, predict_row, update
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.telemetry.payloads import tracks_field
 from agv_runtime.types import Pose2D
-from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
-from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
 
 REPO = Path(__file__).resolve().parents[1]
 CFG = TrackingConfig()

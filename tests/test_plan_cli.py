@@ -11,8 +11,14 @@ import pytest
 
 from agv_runtime.cli import main
 from agv_runtime.config import load_config
-from agv_runtime.planning.global_planner import (GlobalPlanner, GoalInObstacle, GoalOutsideMap, GoalUnreachable,
-                                                 StartInObstacle, StartOutsideMap)
+from agv_runtime.planning.global_planner import (
+    GlobalPlanner,
+    GoalInObstacle,
+    GoalOutsideMap,
+    GoalUnreachable,
+    StartInObstacle,
+    StartOutsideMap,
+)
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.map_io import load_map, save_map
 

@@ -25,14 +25,14 @@ from mcap.reader import make_reader
 from agv_runtime.cli import main as cli_main
 from agv_runtime.config.sections.recorder import RecorderConfig
 from agv_runtime.config.sections.safety import SafetyConfig
-from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
-from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.control.fields import FieldSet
+from agv_runtime.control.safety import SafetyInputs, SafetySupervisor
 from agv_runtime.perception import Track
+from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.recorder import CHANNELS, McapRecorder, RecorderLogHandler, RecorderState, recover
 from agv_runtime.recorder import messages as msgs
-from agv_runtime.recorder.writer import CAN_BATCH_MAX_FRAMES
 from agv_runtime.recorder.schemas import schema_bytes, schema_json
+from agv_runtime.recorder.writer import CAN_BATCH_MAX_FRAMES
 from agv_runtime.runtime import tick_record
 from agv_runtime.runtime.core import GoalRequest
 from agv_runtime.types import Pose2D, Scan, VelocityCommand

@@ -7,19 +7,18 @@ import json
 from pathlib import Path
 
 import jsonschema
-import numpy as np
 import pytest
 from mcap.reader import make_reader
 from mcap.writer import Writer
 
 from agv_runtime.cli import main
+from agv_runtime.devtools.replay.engine import Replayer
+from agv_runtime.devtools.replay.log import read_log
+from agv_runtime.devtools.sim.world import BoxObstacle
 from agv_runtime.recorder.schemas import schema_bytes, schema_json
 from agv_runtime.runtime.core import EStop, GoalRequest, Release
 from agv_runtime.runtime.run_metadata import config_from_metadata
 from tests.replay_rig import record_run
-from agv_runtime.devtools.replay.engine import Replayer
-from agv_runtime.devtools.replay.log import read_log
-from agv_runtime.devtools.sim.world import BoxObstacle
 
 GOAL = {0: (GoalRequest(6.5, 8.0, "zenoh"),), 60: (EStop("test"),), 75: (Release(),)}
 BOX = (BoxObstacle((4.2, 8.1), (0.6, 0.8), 0.0),)

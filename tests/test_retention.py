@@ -26,8 +26,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from agv_runtime.config.sections.recorder import RecorderConfig
-from agv_runtime.recorder import McapRecorder, RecorderState, recover
-from agv_runtime.recorder import retention
+from agv_runtime.recorder import McapRecorder, RecorderState, recover, retention
 from agv_runtime.recorder.logdir import LogFile, inspect, is_being_written, own_files
 from agv_runtime.types import Pose2D, Scan
 
@@ -442,7 +441,8 @@ def test_the_runtime_drives_on_through_a_full_disk_and_health_shows_the_pause(tm
     recording resumes in a new file (with the gap) once the space is back."""
     import asyncio
 
-    from tests.runtime_rig import AppRig, wait_for as await_for
+    from tests.runtime_rig import AppRig
+    from tests.runtime_rig import wait_for as await_for
 
     async def main():
         async with AppRig(tmpfs, "recorder.retry_seconds=0.2", "recorder.min_free_bytes=0",

@@ -21,9 +21,9 @@ import pytest
 from mcap.reader import make_reader
 
 from agv_runtime.cli import main as cli_main
-from tests.runtime_rig import free_port
-from agv_runtime.devtools.mock_lidar import MockLms111, room_profile
 from agv_runtime.devtools.loopback import wait_port
+from agv_runtime.devtools.mock_lidar import MockLms111, room_profile
+from tests.runtime_rig import free_port
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
 
@@ -96,7 +96,7 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
             while time.monotonic() < end and not any("READY=1" in m for m in got):
                 try:
                     got.append(srv.recv(4096).decode())
-                except socket.timeout:
+                except TimeoutError:
                     assert run.poll() is None, run.stderr.read()
             assert any("READY=1" in m for m in got), got
             time.sleep(1.5)  # drive for a while

@@ -14,10 +14,10 @@ import pytest
 import zenoh
 
 from agv_runtime.control.safety import StopReason
-from agv_runtime.runtime.core import EStop, GoalRequest
-from tests.runtime_rig import AppRig, drain, wait_for
 from agv_runtime.devtools.loopback import zenoh_loopback_client as client_session
 from agv_runtime.devtools.mock_lidar import room_profile
+from agv_runtime.runtime.core import EStop, GoalRequest
+from tests.runtime_rig import AppRig, drain, wait_for
 
 GOAL = ["mission.goal=[14.0, 8.0]"]
 

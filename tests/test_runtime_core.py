@@ -10,22 +10,21 @@ import math
 from pathlib import Path
 
 import numpy as np
-import pytest
 
 from agv_runtime.config import load_config
 from agv_runtime.control.safety import Health, StopReason
-from agv_runtime.planning.map_io import load_map
-from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, SetPose, TickInputs
-from agv_runtime.types import Pose2D, Scan, WheelOdometry
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
 from agv_runtime.devtools.sim.world import BoxObstacle, World
+from agv_runtime.planning.map_io import load_map
+from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, SetPose, TickInputs
+from agv_runtime.types import Pose2D, Scan, WheelOdometry
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def make(goal=(14.0, 8.0), extra=()):
-    cfg = load_config(REPO / "config" / "sim.yaml", [f"mission.initial_pose=[2.0, 8.0, 0.0]", *extra])
+    cfg = load_config(REPO / "config" / "sim.yaml", ["mission.initial_pose=[2.0, 8.0, 0.0]", *extra])
     grid = load_map(REPO / "config" / "scenarios" / "maps" / "hall.yaml")
     core = RuntimeCore(cfg, grid)
     world = World(grid, boxes=(BoxObstacle((8.0, 8.0), (1.0, 2.0), 0.0),))

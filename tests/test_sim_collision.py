@@ -7,11 +7,11 @@ import math
 import numpy as np
 import pytest
 
-from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.types import Pose2D, VelocityCommand
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
 from agv_runtime.devtools.sim.fast import FastSettings, run_fast
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.types import Pose2D, VelocityCommand
 
 RES = 0.05
 

@@ -12,8 +12,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agv_runtime.devtools.sim.fast import run_core, run_scenario_core, core_settings_for
-from agv_runtime.devtools.sim.scenario import ScenarioError, load_scenario, load_scenario_map, parse_scenario, scenario_config
+from agv_runtime.devtools.sim.fast import core_settings_for, run_core, run_scenario_core
+from agv_runtime.devtools.sim.scenario import (
+    ScenarioError,
+    load_scenario,
+    load_scenario_map,
+    parse_scenario,
+    scenario_config,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 SCN = REPO / "config" / "scenarios"

@@ -9,9 +9,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.types import STOP, Pose2D, VelocityCommand
-from agv_runtime.planning.map_io import load_map as read_map
 from agv_runtime.devtools.sim import make_scenario_maps as maps
 from agv_runtime.devtools.sim.baselines import AStarPursuit, PurePursuit, PursuitParams, pure_pursuit_command
 from agv_runtime.devtools.sim.fast import FastSettings, run_fast, run_scenario_fast, settings_for
@@ -19,6 +16,9 @@ from agv_runtime.devtools.sim.plot import plot_run
 from agv_runtime.devtools.sim.raycast import LidarModel
 from agv_runtime.devtools.sim.scenario import load_scenario
 from agv_runtime.devtools.sim.world import BoxObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.map_io import load_map as read_map
+from agv_runtime.types import STOP, Pose2D, VelocityCommand
 
 REPO = Path(__file__).resolve().parents[1]
 

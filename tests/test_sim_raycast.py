@@ -7,11 +7,18 @@ import math
 import numpy as np
 import pytest
 
+from agv_runtime.devtools.sim.raycast import (
+    LidarModel,
+    cast_boxes,
+    cast_circles,
+    cast_grid,
+    cast_grid_numpy,
+    cast_world,
+    simulate_scan,
+)
+from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.types import Pose2D
-from agv_runtime.devtools.sim.raycast import (LidarModel, cast_boxes, cast_circles, cast_grid, cast_grid_numpy,
-                               cast_world, simulate_scan)
-from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
 
 RES = 0.05
 

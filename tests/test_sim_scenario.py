@@ -10,8 +10,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from agv_runtime.planning.map_io import load_map as read_map
 from agv_runtime.devtools.sim.scenario import ScenarioError, SimSummary, load_scenario, scenario_config
+from agv_runtime.planning.map_io import load_map as read_map
 
 REPO = Path(__file__).resolve().parents[1]
 SUITE = sorted((REPO / "config" / "scenarios").glob("*.yaml"))
@@ -164,8 +164,8 @@ def test_key_point_scenarios_put_their_obstacle_where_they_say():
     import numpy as np
 
     from agv_runtime.config import load_config
-    from agv_runtime.planning.global_planner import GlobalPlanner
     from agv_runtime.devtools.sim.collision import ClearanceField
+    from agv_runtime.planning.global_planner import GlobalPlanner
 
     cfg = load_config(REPO / "config" / "sim.yaml")
     where = {}
@@ -189,10 +189,9 @@ def test_key_point_scenarios_put_their_obstacle_where_they_say():
 
 
 def test_astar_pursuit_plugs_into_the_global_planner():
-    from agv_runtime.config import load_config
-    from agv_runtime.planning.global_planner import GlobalPlanner
     from agv_runtime.devtools.sim.baselines import AStarPursuit
     from agv_runtime.devtools.sim.fast import run_scenario_fast, settings_for
+    from agv_runtime.planning.global_planner import GlobalPlanner
 
     scn = load_scenario(REPO / "config" / "scenarios" / "paper_round_trip.yaml")
     cfg = scenario_config(scn, REPO / "config" / "sim.yaml")

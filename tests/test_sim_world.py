@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.types import Pose2D, VelocityCommand
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, body_to_wheels, step_robot
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.types import Pose2D, VelocityCommand
 
 
 def test_waits_before_start_time_then_moves_at_speed():

@@ -16,6 +16,8 @@ import zenoh
 
 from agv_runtime.config import ConfigError, load_config
 from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
+from agv_runtime.devtools.loopback import free_port
+from agv_runtime.devtools.loopback import zenoh_loopback_client as client_session
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.telemetry import (
     CommandRejected,
@@ -26,12 +28,11 @@ from agv_runtime.telemetry import (
     TelemetryError,
     map_goal_validator,
     parse_goal,
+    payloads,
     session_config,
 )
-from agv_runtime.telemetry import payloads
 from agv_runtime.types import Pose2D, Scan, VelocityCommand
 from tests.runtime_rig import drain, wait_for
-from agv_runtime.devtools.loopback import free_port, zenoh_loopback_client as client_session
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -11,15 +11,15 @@ import numpy as np
 import pytest
 
 from agv_runtime.config import load_config
+from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
+from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
+from agv_runtime.devtools.sim.world import BoxObstacle, World
 from agv_runtime.planning.map_io import load_map
 from agv_runtime.recorder import messages as msgs
 from agv_runtime.recorder.schemas import schema_json
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, SetPose, TickInputs
 from agv_runtime.types import Pose2D, WheelOdometry
-from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
-from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
-from agv_runtime.devtools.sim.world import BoxObstacle, World
 
 REPO = Path(__file__).resolve().parents[1]
 

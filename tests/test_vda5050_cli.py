@@ -7,7 +7,6 @@ import subprocess
 import sys
 import threading
 
-
 from agv_runtime.cli import main
 from agv_runtime.devtools.loopback import free_port
 from tests.mqtt_broker import Broker, wait_until

@@ -11,7 +11,7 @@ import orjson
 import pytest
 
 from agv_runtime.fleet.vda5050 import builders
-from agv_runtime.fleet.vda5050.machine import MachineSettings, VehicleView, Vda5050Machine
+from agv_runtime.fleet.vda5050.machine import MachineSettings, Vda5050Machine, VehicleView
 from agv_runtime.fleet.vda5050.master import NodeSpec, action, instant_message, order_message
 from agv_runtime.fleet.vda5050.states import ActionStatus
 from agv_runtime.runtime.core import CancelGoal, GoalRequest, Pause, Resume, SetPose

@@ -14,7 +14,7 @@ import logging
 import os
 import re
 import sys
-from typing import Sequence
+from collections.abc import Sequence
 
 from agv_runtime import __version__
 

@@ -7,7 +7,8 @@ wrong with one, for a one-line config error.
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+from collections.abc import Sequence
+from typing import Optional
 
 import numpy as np
 

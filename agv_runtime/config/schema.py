@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 from agv_runtime.config.loader import ConfigError, load
 from agv_runtime.config.sections.can import CanConfig, DrivesConfig

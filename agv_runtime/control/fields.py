@@ -36,15 +36,15 @@ from __future__ import annotations
 import bisect
 import enum
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any, Optional, Sequence
+from typing import Any, Optional
 
 import numpy as np
+from numba import njit
 
 from agv_runtime.config.loader import ConfigError
 from agv_runtime.config.sections.safety import FieldsConfig
-from numba import njit
-
 from agv_runtime.control.polygons import ConvexPolygon, PolygonStack, as_points
 from agv_runtime.types import VelocityCommand
 
@@ -166,7 +166,7 @@ class FieldSet:
         self._times = self.time_step * np.arange(1, steps + 1, dtype=np.float64)
 
     @classmethod
-    def from_config(cls, cfg: Any) -> "FieldSet":
+    def from_config(cls, cfg: Any) -> FieldSet:
         """From the root config: ``safety.fields``, ``robot.radius`` / ``v_max``, ``safety.clear_hysteresis``."""
         return cls(cfg.safety.fields, cfg.robot.radius, cfg.robot.v_max, cfg.safety.clear_hysteresis)
 

@@ -10,6 +10,7 @@ import math
 from dataclasses import dataclass
 
 from agv_runtime.types import VelocityCommand, WheelOdometry
+
 # Shared with the drive driver (values layer); re-exported: the core's kinematics API.
 from agv_runtime.wheels import EncoderUnwrapper, int32_delta, saturate_wheels, wheel_odometry
 

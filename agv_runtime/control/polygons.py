@@ -12,8 +12,8 @@ moving only the edges that face forward by ``h`` lengthens a field by ``h`` with
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 import numpy as np
 from numba import njit
@@ -34,7 +34,7 @@ class ConvexPolygon:
     offsets: np.ndarray
 
     @classmethod
-    def from_vertices(cls, vertices: Sequence[Sequence[float]]) -> "ConvexPolygon":
+    def from_vertices(cls, vertices: Sequence[Sequence[float]]) -> ConvexPolygon:
         """Raises ValueError (the :func:`polygon_problem` text) for an unusable polygon."""
         problem = polygon_problem(vertices)
         if problem is not None:
@@ -48,7 +48,7 @@ class ConvexPolygon:
         n /= np.hypot(n[:, 0], n[:, 1])[:, None]
         return cls(v, n, np.einsum("ij,ij->i", n, v))
 
-    def shifted_edges(self, dx: float) -> "ConvexPolygon":
+    def shifted_edges(self, dx: float) -> ConvexPolygon:
         """The polygon whose edges facing +x (``dx`` > 0) or -x (``dx`` < 0) are moved by
         ``|dx|`` along x, the others kept: lengthens a front (rear) field by |dx| without
         widening it. ``vertices`` stay the nominal ones (for drawing)."""
@@ -56,7 +56,7 @@ class ConvexPolygon:
         facing = np.maximum(nx, 0.0) if dx > 0.0 else np.maximum(-nx, 0.0)
         return ConvexPolygon(self.vertices, self.normals, self.offsets + abs(dx) * facing)
 
-    def mirrored(self) -> "ConvexPolygon":
+    def mirrored(self) -> ConvexPolygon:
         """Mirror image in the y axis (x -> -x): the rear field of a front one."""
         v = self.vertices * np.array([-1.0, 1.0])
         return ConvexPolygon.from_vertices(v[::-1])
@@ -101,7 +101,7 @@ class PolygonStack:
     box: tuple[float, float, float, float]  # bounding box of all of them
 
     @classmethod
-    def of(cls, polygons: Sequence[ConvexPolygon]) -> "PolygonStack":
+    def of(cls, polygons: Sequence[ConvexPolygon]) -> PolygonStack:
         m = max(p.normals.shape[0] for p in polygons)
         normals, offsets = [], []
         xmin = ymin = math.inf

@@ -38,17 +38,18 @@ import json
 import math
 import sys
 import time
+from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.types import Pose2D
 from agv_runtime.devtools.sim.raycast import LidarModel, cast_circles, simulate_scan
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.types import Pose2D
 
 KINDS = ("crossing", "headon", "occlude", "mixed", "static")
 HALL = (28.0, 14.0)

@@ -9,7 +9,8 @@ state; it reads no clock and does no I/O.
 from __future__ import annotations
 
 import math
-from typing import Protocol, Sequence
+from collections.abc import Sequence
+from typing import Protocol
 
 import numpy as np
 from numba import njit

@@ -6,8 +6,9 @@ Pure and vectorised over tracks and time steps. Frames and units: map frame, met
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 

@@ -17,7 +17,6 @@ import numpy as np
 from agv_runtime.config.sections.planner_local import LocalPlannerConfig
 from agv_runtime.config.sections.robot import RobotConfig
 from agv_runtime.config.sections.safety import SafetyConfig
-from agv_runtime.planning.direction import DirectionChoice, beam_index, choose_direction, in_field_of_view
 from agv_runtime.planning.clearance import (
     ClearanceMargins,
     clearance_margins,
@@ -25,14 +24,15 @@ from agv_runtime.planning.clearance import (
     corridor_free_distance,
     near_field_blocked,
 )
+from agv_runtime.planning.direction import DirectionChoice, beam_index, choose_direction, in_field_of_view
 from agv_runtime.planning.velocity import goal_braking_speed, paper_velocity
 from agv_runtime.planning.window import (
     WindowView,
     build_window,
-    travelable_runs,
     effective_ranges,
     next_window,
     psi_measure,
+    travelable_runs,
     window_bounds,
     window_change,
 )

@@ -48,7 +48,7 @@ class DwaPlanner:
         self._t = params.dt * np.arange(1, k + 1, dtype=np.float64)  # (K,)
 
     @classmethod
-    def from_config(cls, cfg, params: DwaParams = DwaParams()) -> "DwaPlanner":
+    def from_config(cls, cfg, params: DwaParams = DwaParams()) -> DwaPlanner:
         r = cfg.robot
         return cls(r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period, params)
 

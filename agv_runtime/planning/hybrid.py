@@ -367,7 +367,7 @@ class HybridPlanner:
         return self._finish(cmd, diag)
 
     # ----------------------------------------------------------------- robust profile
-    def _robust_step(self, tr: "_Tracking", scan: Scan, pose: Pose2D, t: float, view: Any, dec: LocalDecision,
+    def _robust_step(self, tr: _Tracking, scan: Scan, pose: Pose2D, t: float, view: Any, dec: LocalDecision,
                      dist_goal: float, goal_xy: tuple[float, float], base: dict, perception: Perception) -> StepResult:
         """The robust layers decide the command (see :mod:`agv_runtime.planning.robust`)."""
         mc = self.cfg.planner.motion

@@ -623,7 +623,7 @@ class MotionSelector:
                             float(ev.cost[0]))
 
     def _evaluate(self, inp: MotionInputs, cand_v: np.ndarray, cand_w: np.ndarray, nom_v: float,
-                  nom_w: float) -> "_Evaluation":
+                  nom_w: float) -> _Evaluation:
         cfg = self.cfg
         pose = inp.pose
         c, sn = math.cos(pose.theta), math.sin(pose.theta)

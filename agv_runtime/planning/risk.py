@@ -244,5 +244,5 @@ def clear_cache() -> None:
         _cache.clear()
 
 
-_cache: "weakref.WeakKeyDictionary[GridMap, dict]" = weakref.WeakKeyDictionary()
+_cache: weakref.WeakKeyDictionary[GridMap, dict] = weakref.WeakKeyDictionary()
 _cache_lock = threading.Lock()

@@ -10,8 +10,9 @@ field of view and ``|RP| < dw`` of the beam nearest that bearing.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 

@@ -26,7 +26,7 @@ import os
 import re
 import struct
 from dataclasses import dataclass, field
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Optional
 
@@ -98,7 +98,7 @@ def scan(directory: Path, prefix: str) -> tuple[list[LogFile], list[Path]]:
                 continue
             try:
                 st = entry.stat(follow_symlinks=False)
-                stamp = datetime.strptime(m.group(1), _STAMP_FORMAT).replace(tzinfo=timezone.utc).timestamp()
+                stamp = datetime.strptime(m.group(1), _STAMP_FORMAT).replace(tzinfo=UTC).timestamp()
             except FileNotFoundError:  # deleted meanwhile (another pruner)
                 continue
             except ValueError:  # digits that are no date (e.g. month 13): not a name the writer gives

@@ -11,7 +11,8 @@ from __future__ import annotations
 import base64
 import enum
 import math
-from typing import Any, Mapping, Optional, Sequence
+from collections.abc import Mapping, Sequence
+from typing import Any, Optional
 
 import numpy as np
 

@@ -17,9 +17,10 @@ and :func:`free_space` do the unlinking and report every deletion.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable, Iterable, Optional, Sequence
+from typing import Optional
 
 from agv_runtime.recorder.logdir import LogFile, is_being_written, own_files
 
@@ -32,7 +33,7 @@ class RetentionPolicy:
     max_age: float = 0.0
 
     @classmethod
-    def from_config(cls, cfg) -> "RetentionPolicy":
+    def from_config(cls, cfg) -> RetentionPolicy:
         return cls(int(cfg.retention_bytes), float(cfg.retention_age))
 
 

@@ -49,10 +49,11 @@ import os
 import shutil
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
-from typing import IO, Any, Callable, Optional
+from typing import IO, Any, Optional
 
 from mcap.writer import CompressionType, Writer
 
@@ -722,7 +723,7 @@ class McapRecorder:
                                         f"{self.cfg.min_free_bytes})")
 
     def _file_name(self) -> Path:
-        when = datetime.now(timezone.utc)
+        when = datetime.now(UTC)
         while True:
             self._seq += 1
             p = self.directory / file_name(self.cfg.prefix, when, self._seq)

@@ -37,7 +37,8 @@ import os
 import signal
 import sys
 import time
-from typing import Any, AsyncIterator, Callable, Iterator, Mapping, Optional
+from collections.abc import AsyncIterator, Callable, Iterator, Mapping
+from typing import Any, Optional
 
 from agv_runtime.config import Config, ConfigError, resolve_path
 from agv_runtime.planning.global_planner import warm_up
@@ -49,10 +50,10 @@ from agv_runtime.runtime.devices import Devices
 from agv_runtime.runtime.loop_timing import TimingStats
 from agv_runtime.runtime.parts import CommandSource, RuntimeCounters, StartupError, StopBudget, TickSink
 from agv_runtime.runtime.recorder_bridge import RecorderBridge
-from agv_runtime.telemetry.payloads import fields_fields
 from agv_runtime.runtime.run_metadata import run_metadata as config_metadata
 from agv_runtime.runtime.telemetry_bridge import TelemetryBridge
 from agv_runtime.runtime.watchdog import Watchdog
+from agv_runtime.telemetry.payloads import fields_fields
 
 log = logging.getLogger("agv.runtime")
 
@@ -314,7 +315,7 @@ class _GcFreeze:
     def __init__(self) -> None:
         self.frozen = False
 
-    def __enter__(self) -> "_GcFreeze":
+    def __enter__(self) -> _GcFreeze:
         return self
 
     def freeze(self) -> None:

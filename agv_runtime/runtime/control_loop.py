@@ -17,8 +17,9 @@ import asyncio
 import concurrent.futures
 import contextlib
 import logging
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional
 
 from agv_runtime.config import Config
 from agv_runtime.runtime.core import CoreCommand, PlanJob, PlanOutcome, RuntimeCore, TickInputs, TickOutput
@@ -65,7 +66,7 @@ class ControlLoop:
         self._last_scan_seq = -2
         self._was_allowed = False  # a stop event is a stop of a robot that was allowed to drive
 
-    async def __aenter__(self) -> "ControlLoop":
+    async def __aenter__(self) -> ControlLoop:
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="agv-plan")
         self.task = asyncio.get_running_loop().create_task(self._run(), name="agv-control-loop")
         return self

@@ -36,7 +36,6 @@ from agv_runtime.planning.robust import NO_PERCEPTION, Perception
 from agv_runtime.runtime.goal_motion import GoalMotion
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
-
 # A confirmed track faster than this (m/s) is predicted before the tracker flags it moving.
 PREDICT_SPEED = 0.25
 # A replan starts where the robot is, which after squeezing past an obstacle may be a few cm

@@ -20,7 +20,8 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
-from typing import Any, Callable, Optional, Protocol
+from collections.abc import Callable
+from typing import Any, Optional, Protocol
 
 from agv_runtime.config import Config
 from agv_runtime.drivers.cia402 import DriveController, DriveError, DriveEvent, WheelFeedback
@@ -187,7 +188,7 @@ class Devices:
     def alive(self) -> bool:
         return all(t is not None and not t.done() for t in (self._lidar_task, self._drive_task))
 
-    async def __aenter__(self) -> "Devices":
+    async def __aenter__(self) -> Devices:
         loop = asyncio.get_running_loop()
         self._lidar_task = loop.create_task(self.lidar.client.run(), name="agv-lidar")
         self._drive_task = loop.create_task(self.drives.run(), name="agv-drives")

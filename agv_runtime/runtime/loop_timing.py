@@ -21,8 +21,9 @@ from __future__ import annotations
 import asyncio
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
@@ -134,7 +135,7 @@ class TimingStats:
         self.skipped += timing.skipped
         self.max_overrun_streak = max(self.max_overrun_streak, timing.overrun_streak)
 
-    def snapshot(self) -> "TimingStats":
+    def snapshot(self) -> TimingStats:
         """A copy (for building a :meth:`summary` on another thread)."""
         c = TimingStats.__new__(TimingStats)
         c.__dict__.update(self.__dict__)

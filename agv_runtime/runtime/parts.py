@@ -17,8 +17,9 @@ goes to a thread of their own.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional, Protocol, Sequence
+from typing import Any, Optional, Protocol
 
 from agv_runtime.runtime.core import CoreCommand, PlanOutcome, TickInputs, TickOutput
 

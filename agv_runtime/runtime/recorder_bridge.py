@@ -16,7 +16,8 @@ import contextlib
 import functools
 import logging
 import math
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any, Optional
 
 from agv_runtime.config import Config, resolve_path
 from agv_runtime.control.fields import FieldSet
@@ -47,7 +48,7 @@ class RecorderBridge:
         self._log_handler: Optional[RecorderLogHandler] = None
         self._fb_stamp_recorded: Optional[float] = None
 
-    async def __aenter__(self) -> "RecorderBridge":
+    async def __aenter__(self) -> RecorderBridge:
         cfg = self._cfg
         loop = asyncio.get_running_loop()
         rec = McapRecorder(cfg.recorder, resolve_path(cfg, cfg.recorder.dir), robot_id=cfg.telemetry.robot_id,

@@ -10,8 +10,9 @@ from __future__ import annotations
 
 import dataclasses
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Optional
 
 from agv_runtime.config import Config, ConfigError
 from agv_runtime.config.loader import apply_override, build_section, parse_override

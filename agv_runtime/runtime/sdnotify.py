@@ -14,7 +14,8 @@ from __future__ import annotations
 
 import os
 import socket
-from typing import Mapping, Optional
+from collections.abc import Mapping
+from typing import Optional
 
 
 def _address(env: Mapping[str, str]) -> Optional[str]:

@@ -12,7 +12,8 @@ from __future__ import annotations
 import asyncio
 import functools
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
+from typing import Optional
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class TelemetryBridge:
         self.telemetry: Optional[Telemetry] = None
         self._last_diag_at = -float("inf")
 
-    async def __aenter__(self) -> "TelemetryBridge":
+    async def __aenter__(self) -> TelemetryBridge:
         cfg, grid = self._cfg, self._grid
 
         def pose_parser(data: bytes) -> object:

@@ -28,8 +28,9 @@ monotonic clock, metres, radians, wheel rad/s (+ = robot forward); map frame.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional, Sequence
+from typing import Any, Optional
 
 from agv_runtime.runtime.core import (
     CancelGoal,
@@ -85,7 +86,7 @@ class Delivered:
     error_type: str = ""
 
     @classmethod
-    def of(cls, outcome: PlanOutcome) -> "Delivered":
+    def of(cls, outcome: PlanOutcome) -> Delivered:
         return cls(int(outcome.job_id), outcome.plan is not None, outcome.error, outcome.error_type)
 
 
@@ -115,7 +116,7 @@ class TickResult:
     events: tuple[str, ...]
 
     @classmethod
-    def of(cls, out: TickOutput) -> "TickResult":
+    def of(cls, out: TickOutput) -> TickResult:
         job = out.plan_job
         ref = None
         if job is not None:

@@ -11,7 +11,8 @@ from __future__ import annotations
 
 import logging
 import math
-from typing import Mapping, Optional
+from collections.abc import Mapping
+from typing import Optional
 
 from agv_runtime.config import Config
 from agv_runtime.runtime.core import TickOutput
@@ -33,7 +34,7 @@ class Watchdog:
         self._last_status: Optional[str] = None
         self._last_status_at = -math.inf
 
-    async def __aenter__(self) -> "Watchdog":
+    async def __aenter__(self) -> Watchdog:
         self.status("starting: loading planner, opening recorder and telemetry")
         return self
 

@@ -7,7 +7,8 @@ Units: metres, radians, seconds; map frame, REP-103. ``stamp`` is the runtime's 
 from __future__ import annotations
 
 import math
-from typing import Any, Mapping, Optional
+from collections.abc import Mapping
+from typing import Any, Optional
 
 import numpy as np
 

@@ -33,8 +33,9 @@ import functools
 import logging
 import threading
 import time
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any, Callable, Mapping, Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 import zenoh
@@ -123,7 +124,7 @@ class Telemetry:
         self.rejected = 0
 
     # ---- lifecycle -------------------------------------------------------------------------
-    def open(self, loop: Optional[asyncio.AbstractEventLoop] = None) -> "Telemetry":
+    def open(self, loop: Optional[asyncio.AbstractEventLoop] = None) -> Telemetry:
         """Open the session and declare everything. ``loop`` receives commands (default: the
         running loop; without a loop, commands are refused as "no control loop")."""
         if self._session is not None:
@@ -204,7 +205,7 @@ class Telemetry:
             except Exception:
                 pass
 
-    def __enter__(self) -> "Telemetry":
+    def __enter__(self) -> Telemetry:
         return self.open()
 
     def __exit__(self, *exc) -> None:

@@ -7,7 +7,6 @@ Units: metres, seconds, motor rpm (before the gear); "drive units" are what the 
 from __future__ import annotations
 
 import math
-
 from dataclasses import dataclass
 from typing import Literal
 

@@ -8,9 +8,9 @@ import time
 
 from agv_runtime.config import load_config
 from agv_runtime.control.kinematics import wheel_speeds
-from agv_runtime.types import VelocityCommand
 from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, build_profile, wheel_scaling
 from agv_runtime.runtime.device_settings import drive_settings
+from agv_runtime.types import VelocityCommand
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from agv_runtime.planning.grid_map import FREE, OCCUPIED, GridMap
-from agv_runtime.types import Pose2D, Scan
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.world import World
+from agv_runtime.planning.grid_map import FREE, OCCUPIED, GridMap
+from agv_runtime.types import Pose2D, Scan
 
 
 def generated_floor_map(width_m: float = 30.0, height_m: float = 20.0, resolution: float = 0.05, seed: int = 7) -> GridMap:

@@ -20,11 +20,11 @@ import time
 import numpy as np
 
 from agv_runtime.config.sections.localization import LocalizationConfig
+from agv_runtime.devtools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
+from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 from agv_runtime.localization.likelihood_field import build_likelihood_field
 from agv_runtime.localization.localizer import N_LEVELS, ScanMatchLocalizer
 from agv_runtime.types import Pose2D, WheelOdometry
-from agv_runtime.devtools.bench.loc_world import SimLidar, generated_floor_map, waypoint_drive
-from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 
 TARGET_P99_MS = 5.0
 TRACK = 0.4

@@ -30,8 +30,8 @@ import argparse
 import asyncio
 import contextlib
 import json
-import os
 import multiprocessing
+import os
 import queue
 import tempfile
 import threading
@@ -84,12 +84,12 @@ def _peer_process(shared, port_out, result_out, stop, map_yaml: str, zport: int)
     ``agv/bench/**`` and sends the next goal whenever ``shared.goal_req`` changes."""
     import zenoh
 
-    from agv_runtime.planning.map_io import load_map
-    from agv_runtime.types import Pose2D
     from agv_runtime.devtools.mock_lidar import MockLms111
     from agv_runtime.devtools.sim.feed import LidarFeed
     from agv_runtime.devtools.sim.raycast import LidarModel
     from agv_runtime.devtools.sim.world import World
+    from agv_runtime.planning.map_io import load_map
+    from agv_runtime.types import Pose2D
 
     pose = shared["pose"]
     feed = LidarFeed(World(load_map(map_yaml)), LidarModel.lms111(0.5, 50.0, 0.01),
@@ -242,10 +242,10 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
     import can
 
     from agv_runtime.config import load_config
+    from agv_runtime.devtools.loopback import free_port
+    from agv_runtime.devtools.mock_drive import MockDrive
     from agv_runtime.planning.map_io import load_map
     from agv_runtime.runtime.app import RuntimeApp
-    from agv_runtime.devtools.mock_drive import MockDrive
-    from agv_runtime.devtools.loopback import free_port
 
     map_yaml = shipped("scenarios/maps/hall.yaml")
     grid = load_map(map_yaml)

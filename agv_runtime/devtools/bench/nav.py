@@ -206,8 +206,8 @@ def run_families(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CliError(f"cannot create --export folder {export_dir}: {exc.strerror}") from None
     # The config is checked once here, so a bad --config or --set is one line before any worker starts.
-    from agv_runtime.devtools.sim.cli import DEFAULT_CONFIG
     from agv_runtime.config import load_config
+    from agv_runtime.devtools.sim.cli import DEFAULT_CONFIG
 
     try:
         load_config(args.config or DEFAULT_CONFIG, args.overrides)

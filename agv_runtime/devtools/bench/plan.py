@@ -33,8 +33,6 @@ import statistics
 import subprocess
 import sys
 import time
-from pathlib import Path
-
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -132,8 +130,8 @@ def _warehouse_planner(n: int):
     import numpy as np  # noqa: F401
 
     from agv_runtime.config.sections.planner_global import GlobalPlannerConfig
-    from agv_runtime.planning.global_planner import GlobalPlanner
     from agv_runtime.devtools.maps.generate import warehouse
+    from agv_runtime.planning.global_planner import GlobalPlanner
 
     grid = warehouse(n * 0.05, n * 0.05, 0.05, name=f"warehouse{n}")
     cfg = GlobalPlannerConfig()

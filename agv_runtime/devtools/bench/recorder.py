@@ -20,6 +20,7 @@ import tempfile
 import time
 
 import numpy as np
+
 from agv_runtime.devtools.loopback import free_port
 
 

@@ -11,12 +11,12 @@ import time
 
 import numpy as np
 
-from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.types import Pose2D, VelocityCommand
 from agv_runtime.devtools.sim.collision import ClearanceField
 from agv_runtime.devtools.sim.fast import FastSettings, run_fast
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
+from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.types import Pose2D, VelocityCommand
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:

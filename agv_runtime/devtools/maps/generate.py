@@ -117,10 +117,9 @@ through both doors."""
 
 
 def main(argv: list[str] | None = None) -> int:
-    from agv_runtime.planning.map_io import save_map
-
     import argparse
 
+    from agv_runtime.planning.map_io import save_map
     from agv_runtime.shipped import shipped
 
     parser = argparse.ArgumentParser(prog="python -m agv_runtime.devtools.maps.generate",

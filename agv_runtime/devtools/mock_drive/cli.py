@@ -24,8 +24,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from agv_runtime.drivers.cia402.bus import BusOpenError, open_bus
     from agv_runtime.devtools.mock_drive.drive import MockDrive
+    from agv_runtime.drivers.cia402.bus import BusOpenError, open_bus
     from agv_runtime.runtime.device_settings import bus_settings
 
     cfg = config_from_args(args)

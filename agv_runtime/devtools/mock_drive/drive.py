@@ -18,11 +18,13 @@ from __future__ import annotations
 import math
 import threading
 import time
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable, Optional
+from typing import Optional
 
 import can
 
+from agv_runtime.devtools.mock_drive.od import COMM_RANGE, OD, Entry, cia402_od, zlac8015d_od
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.state_machine import (
     SW_PV_ZERO_SPEED,
@@ -32,7 +34,6 @@ from agv_runtime.drivers.cia402.state_machine import (
     apply_controlword,
     statusword_for,
 )
-from agv_runtime.devtools.mock_drive.od import COMM_RANGE, OD, Entry, cia402_od, zlac8015d_od
 
 PROFILES = ("cia402", "zlac8015d")
 MODES = {"cia402": {1, 3, 4, 6, 8, 9, 10}, "zlac8015d": {1, 3, 4}}
@@ -120,7 +121,7 @@ class MockDrive:
         self.sent: list[tuple[int, bytes]] = []  # bounded log of transmitted frames (tests)
 
     @classmethod
-    def from_config(cls, bus: can.BusABC, drives_cfg, **kw) -> "MockDrive":
+    def from_config(cls, bus: can.BusABC, drives_cfg, **kw) -> MockDrive:
         """A mock matching ``drives.*`` (profile, node ids, CPR, velocity scales)."""
         ids = (drives_cfg.node_id,) if drives_cfg.profile == "zlac8015d" else (drives_cfg.left_node_id, drives_cfg.right_node_id)
         return cls(
@@ -140,7 +141,7 @@ class MockDrive:
         return node
 
     # ------------------------------------------------------------------ lifecycle
-    def start(self) -> "MockDrive":
+    def start(self) -> MockDrive:
         """Receive on the bus, send boot-up, and tick in a background thread."""
         self._notifier = can.Notifier(self.bus, [_Listener(self)], timeout=0.05)
         with self._lock:
@@ -164,7 +165,7 @@ class MockDrive:
         if self._own_bus:
             self.bus.shutdown()
 
-    def __enter__(self) -> "MockDrive":
+    def __enter__(self) -> MockDrive:
         return self.start()
 
     def __exit__(self, *exc) -> None:

@@ -26,6 +26,7 @@ from typing import Optional
 
 import numpy as np
 
+from agv_runtime.devtools.mock_lidar.sources import ScanSource, resample, room_profile
 from agv_runtime.drivers.lms111.commands import (
     ACCESS_LEVELS,
     FOV_START,
@@ -39,8 +40,7 @@ from agv_runtime.drivers.lms111.errors import DecodeError
 from agv_runtime.drivers.lms111.framing import make_framer, unwrap_frame
 from agv_runtime.drivers.lms111.scandata import Channel, DeviceTime, ScanData, encode_scandata
 from agv_runtime.drivers.lms111.telegram import Telegram, build_error, build_telegram, parse_telegram
-from agv_runtime.drivers.lms111.values import Param, string, u8, u16, u32
-from agv_runtime.devtools.mock_lidar.sources import ScanSource, resample, room_profile
+from agv_runtime.drivers.lms111.values import Param, string, u8, u32
 
 LMS111_FREQUENCIES = (2500, 5000)
 LMS111_RESOLUTIONS = (2500, 5000)
@@ -144,7 +144,7 @@ class MockLms111:
     def port(self) -> int:
         return self._port
 
-    async def start(self) -> "MockLms111":
+    async def start(self) -> MockLms111:
         loop = asyncio.get_running_loop()
         self._started_at = loop.time()
         self._t0 = self._started_at - 10.0  # the device has been on for 10 s
@@ -179,7 +179,7 @@ class MockLms111:
         finally:
             await self.stop()
 
-    async def __aenter__(self) -> "MockLms111":
+    async def __aenter__(self) -> MockLms111:
         return await self.start()
 
     async def __aexit__(self, *exc) -> None:

@@ -7,8 +7,8 @@ current resolution, so a source may use either 541 or 1081 beams.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Callable, Iterable, Sequence
 
 import numpy as np
 

@@ -14,8 +14,9 @@ import argparse
 import contextlib
 import json
 import re
+from collections.abc import Iterator, Sequence
 from pathlib import Path
-from typing import Iterator, Optional, Sequence
+from typing import Optional
 
 import zenoh
 

@@ -8,8 +8,9 @@ Payload fields: README "Zenoh telemetry: keys and JSON payloads".
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 STALE_AFTER_S = 1.0
 """A robot that is alive but sent no state for this long is flagged (state comes every tick)."""

@@ -22,22 +22,22 @@ would have commanded from the same observations. Units: s, m, rad, rad/s; map fr
 
 from __future__ import annotations
 
-import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 import numpy as np
 
 from agv_runtime.config import Config
+from agv_runtime.devtools.replay.log import LogContents
+from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
+from agv_runtime.drivers.lms111 import DecodeError, MountPose, decode_frame
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.runtime import tick_record as tr
 from agv_runtime.runtime.core import PlanJob, RuntimeCore, TickInputs
 from agv_runtime.runtime.device_settings import drive_settings, lidar_settings
 from agv_runtime.types import Scan, WheelOdometry
-from agv_runtime.drivers.lms111 import DecodeError, MountPose, decode_frame
-from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
-from agv_runtime.devtools.replay.log import LogContents
 
 Progress = Callable[[int, int], None]
 

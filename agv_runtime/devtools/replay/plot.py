@@ -3,14 +3,14 @@ commands over time (logged vs replayed, first divergence marked). Metres, radian
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
 
 import numpy as np
 
-from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.devtools.replay.engine import ReplayResult
 from agv_runtime.devtools.replay.report import tracks
+from agv_runtime.planning.grid_map import GridMap
 
 
 def plot_replay(out_png: str | Path, grid: GridMap, res: ReplayResult,

@@ -8,7 +8,8 @@ what it would have driven from the same observations (open loop). Metres, radian
 from __future__ import annotations
 
 import math
-from typing import Optional, Sequence
+from collections.abc import Sequence
+from typing import Optional
 
 import numpy as np
 

@@ -9,8 +9,8 @@ new goal. Both are deterministic: their only state is the progress index along t
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 

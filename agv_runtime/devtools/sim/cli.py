@@ -58,8 +58,8 @@ def resolve_scenario(name: str) -> Path:
 def load(args):
     """(scenario, config, grid) for the arguments; every problem a one-line CliError."""
     from agv_runtime.config import ConfigError
-    from agv_runtime.planning.map_io import MapError
     from agv_runtime.devtools.sim.scenario import ScenarioError, load_scenario, load_scenario_map, scenario_config
+    from agv_runtime.planning.map_io import MapError
 
     path = resolve_scenario(args.scenario)
     try:

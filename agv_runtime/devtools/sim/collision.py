@@ -20,9 +20,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
-from agv_runtime.planning.risk import edt_squared
-
 from agv_runtime.devtools.sim.world import World
+from agv_runtime.planning.risk import edt_squared
 
 
 @njit(cache=True, nogil=True, inline="always")

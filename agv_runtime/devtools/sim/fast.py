@@ -11,12 +11,12 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Protocol, Sequence
+from typing import Optional, Protocol
 
 import numpy as np
 
-from agv_runtime.types import Pose2D, Scan, VelocityCommand
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
 from agv_runtime.devtools.sim.contact import ContactInfo, body_speeds, hit_kind
 from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
@@ -24,6 +24,7 @@ from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, body_to_wheels, step_robot
 from agv_runtime.devtools.sim.scenario import Scenario, SimSummary
 from agv_runtime.devtools.sim.world import World
+from agv_runtime.types import Pose2D, Scan, VelocityCommand
 
 
 class Controller(Protocol):
@@ -261,7 +262,7 @@ class CoreSettings:
     sample_step_m: float = 0.01
     max_substeps: int = 200
     stop_on_collision: bool = True
-    progress: Optional[Callable[["Progress"], None]] = None
+    progress: Optional[Callable[[Progress], None]] = None
     progress_every: float = 1.0
 
 
@@ -343,9 +344,9 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     ``failed`` (the core's mode ``failed``: it gave the goal up), with the runtime's reason in
     ``extra["failure_reason"]``.
     """
-    from agv_runtime.types import WheelOdometry
-    from agv_runtime.runtime.core import GoalRequest, TickInputs
     from agv_runtime.devtools.sim.baselines import make_core
+    from agv_runtime.runtime.core import GoalRequest, TickInputs
+    from agv_runtime.types import WheelOdometry
 
     if not goals and fleet is None:
         raise ValueError("run_core needs at least one goal (or a fleet)")

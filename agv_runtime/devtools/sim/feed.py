@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from collections.abc import Callable
+from typing import Optional
 
 import numpy as np
 
-from agv_runtime.types import Pose2D
 from agv_runtime.devtools.sim.raycast import LidarModel, SimScan, simulate_scan
 from agv_runtime.devtools.sim.world import World
+from agv_runtime.types import Pose2D
 
 
 class LidarFeed:

@@ -28,27 +28,27 @@ import contextlib
 import dataclasses
 import json
 import math
-import os
 import subprocess
 import sys
 import threading
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Optional, Union
+from typing import Any, Optional, Union
 
 import numpy as np
 
 from agv_runtime.config import Config
-from agv_runtime.shipped import default_sim_config
-from agv_runtime.types import Pose2D
+from agv_runtime.devtools.loopback import free_port, wait_port
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
 from agv_runtime.devtools.sim.contact import MOVING_SPEED
 from agv_runtime.devtools.sim.fast import CoreSettings, Progress
 from agv_runtime.devtools.sim.feed import LidarFeed
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
 from agv_runtime.devtools.sim.scenario import Scenario, SimSummary, load_scenario, load_scenario_map, scenario_config
-from agv_runtime.devtools.loopback import free_port, wait_port
+from agv_runtime.shipped import default_sim_config
+from agv_runtime.types import Pose2D
 
 CAN_MODES = ("virtual", "remote", "vcan")
 WORLD_STEP = 0.01  # s between world steps (collision is checked on sub-steps of <= 1 cm)
@@ -288,8 +288,8 @@ def run_hil(scenario: Union[Scenario, str, Path], cfg: Optional[Config] = None, 
 
 async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, progress, vda5050=None,
                duration: Optional[float] = None, on_ready=None) -> HilResult:
-    from agv_runtime.runtime.app import RuntimeApp
     from agv_runtime.devtools.mock_lidar import MockLms111
+    from agv_runtime.runtime.app import RuntimeApp
 
     grid = load_scenario_map(scn)
     world = scn.world(grid)

@@ -4,8 +4,9 @@ points, the driven track, the unknown and moving obstacles, start and goals. Met
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 

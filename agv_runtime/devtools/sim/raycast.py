@@ -21,11 +21,10 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-
 from numba import njit
 
-from agv_runtime.types import Pose2D, Scan
 from agv_runtime.devtools.sim.world import World
+from agv_runtime.types import Pose2D, Scan
 
 SICK_START_DEG = -45.0  # first beam, SICK frame
 FOV_DEG = 270.0
@@ -57,7 +56,7 @@ class LidarModel:
             raise ValueError("LidarModel.beams must be >= 2")
 
     @classmethod
-    def lms111(cls, resolution_deg: float = 0.5, frequency: float = 50.0, noise_std: float = 0.0, **kw) -> "LidarModel":
+    def lms111(cls, resolution_deg: float = 0.5, frequency: float = 50.0, noise_std: float = 0.0, **kw) -> LidarModel:
         """The LMS111 at 0.5 deg (541 beams) or 0.25 deg (1081 beams)."""
         if resolution_deg not in (0.25, 0.5):
             raise ValueError(f"LMS111 resolution must be 0.25 or 0.5 deg, got {resolution_deg!r}")

@@ -41,9 +41,9 @@ from typing import Any
 
 import yaml
 
-from agv_runtime.types import Pose2D
 from agv_runtime.devtools.sim.raycast import LidarModel
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
+from agv_runtime.types import Pose2D
 
 
 class ScenarioError(ValueError):

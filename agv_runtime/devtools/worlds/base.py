@@ -14,9 +14,10 @@ bit for bit. Generation does not read the runtime config: the robot radius is pa
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 

@@ -29,8 +29,9 @@ import contextlib
 import functools
 import logging
 import time
+from collections.abc import Callable, Coroutine
 from dataclasses import dataclass
-from typing import Any, Callable, Coroutine, Optional
+from typing import Any, Optional
 
 import can
 
@@ -136,7 +137,7 @@ class DriveController:
         """Receipt stamp (controller clock, s) of the newest received frame."""
         return self._link.last_rx_stamp
 
-    async def __aenter__(self) -> "DriveController":
+    async def __aenter__(self) -> DriveController:
         try:
             await self.start()
         except BaseException:

@@ -13,7 +13,16 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from agv_runtime.drivers.cia402.profiles import LEFT, RIGHT, DriveProfile, PdoEntry, PdoLayout, WheelScaling, build_profile, wheel_scaling
+from agv_runtime.drivers.cia402.profiles import (
+    LEFT,
+    RIGHT,
+    DriveProfile,
+    PdoEntry,
+    PdoLayout,
+    WheelScaling,
+    build_profile,
+    wheel_scaling,
+)
 from agv_runtime.drivers.cia402.settings import DriveSettings
 from agv_runtime.types import WheelOdometry
 from agv_runtime.wheels import EncoderUnwrapper, wheel_odometry
@@ -45,7 +54,7 @@ class FeedbackDecoder:
         self._tpdos: dict[int, PdoLayout] = {t.cob_id: t for n in profile.nodes for t in n.tpdos}
 
     @classmethod
-    def from_settings(cls, settings: DriveSettings) -> "FeedbackDecoder":
+    def from_settings(cls, settings: DriveSettings) -> FeedbackDecoder:
         return cls(build_profile(settings), wheel_scaling(settings))
 
     def tpdo_layout(self, cob_id: int) -> Optional[PdoLayout]:

@@ -9,7 +9,8 @@ turns a failed send into a fault, which a bus-side cyclic task would do neither 
 from __future__ import annotations
 
 import asyncio
-from typing import Callable, Optional
+from collections.abc import Callable
+from typing import Optional
 
 from agv_runtime.drivers.cia402 import codec
 
@@ -21,7 +22,7 @@ class HeartbeatProducer:
         self._period = period
         self._task: Optional[asyncio.Task] = None
 
-    def __enter__(self) -> "HeartbeatProducer":
+    def __enter__(self) -> HeartbeatProducer:
         self._task = asyncio.get_running_loop().create_task(self._run(), name="cia402-master-heartbeat")
         return self
 

@@ -21,7 +21,8 @@ import asyncio
 import logging
 import threading
 import time
-from typing import Callable, Optional
+from collections.abc import Callable
+from typing import Optional
 
 import can
 import canopen
@@ -43,7 +44,7 @@ class _Network(canopen.Network):
     ``check()`` of the reader here: the controller watches :attr:`CanLink.receiving` itself and
     restarts the reader on recovery."""
 
-    def __init__(self, bus: can.BusABC, link: "CanLink"):
+    def __init__(self, bus: can.BusABC, link: CanLink):
         super().__init__(bus)
         self._link = link
 
@@ -55,7 +56,7 @@ class _Network(canopen.Network):
 class _Tap(can.Listener):
     """First listener: stamp, report, route; a failing callback must not starve canopen's."""
 
-    def __init__(self, link: "CanLink"):
+    def __init__(self, link: CanLink):
         self._link = link
 
     def on_message_received(self, msg: can.Message) -> None:
@@ -107,7 +108,7 @@ class CanLink:
         self.send_lock = threading.Lock()
 
     # ------------------------------------------------------------------ lifecycle
-    def __enter__(self) -> "CanLink":
+    def __enter__(self) -> CanLink:
         """Open (on the loop thread); raises :class:`BusOpenError` if the bus does not open."""
         self.loop = asyncio.get_running_loop()
         self._loop_thread = threading.get_ident()

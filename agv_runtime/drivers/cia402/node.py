@@ -10,8 +10,9 @@ the node, the object and the step (can_drive.md §1.3, §1.6, §1.9).
 from __future__ import annotations
 
 import asyncio
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import can
 import canopen
@@ -52,7 +53,7 @@ class DriveNode:
     statusword: Optional[int] = None
 
     @classmethod
-    def create(cls, layout: NodeLayout, settings: DriveSettings, clock: Callable[[], float]) -> "DriveNode":
+    def create(cls, layout: NodeLayout, settings: DriveSettings, clock: Callable[[], float]) -> DriveNode:
         remote = canopen.RemoteNode(layout.node_id, ObjectDictionary())
         remote.sdo.RESPONSE_TIMEOUT = settings.sdo_timeout
         return cls(layout, remote, settings, clock)
@@ -101,7 +102,7 @@ class DriveNode:
         self.send_nmt(codec.NmtCommand.START)
         try:
             await asyncio.wait_for(self.op_heartbeat.wait(), s.startup_timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             msg = (f"drive node {nid}: no Operational heartbeat within {s.startup_timeout:.2f} s after NMT start "
                    f"(0x1017 = {s.heartbeat_ms} ms)")
             raise DriveError(msg, DriveFault(FaultKind.NEVER_HEARD, nid, msg, self.clock())) from None

@@ -22,9 +22,25 @@ from agv_runtime.drivers.lms111.errors import (
     StartupError,
     StreamLost,
 )
-from agv_runtime.drivers.lms111.framing import ColaAFramer, ColaBFramer, FramerStats, make_framer, unwrap_frame, wrap_frame
+from agv_runtime.drivers.lms111.framing import (
+    ColaAFramer,
+    ColaBFramer,
+    FramerStats,
+    make_framer,
+    unwrap_frame,
+    wrap_frame,
+)
+from agv_runtime.drivers.lms111.scandata import (
+    Channel,
+    DeviceTime,
+    Encoder,
+    EventInfo,
+    Position,
+    ScanData,
+    decode_scandata,
+    encode_scandata,
+)
 from agv_runtime.drivers.lms111.settings import Lms111Settings
-from agv_runtime.drivers.lms111.scandata import Channel, DeviceTime, Encoder, EventInfo, Position, ScanData, decode_scandata, encode_scandata
 from agv_runtime.drivers.lms111.telegram import Telegram, build_error, build_telegram, parse_telegram
 
 __all__ = [

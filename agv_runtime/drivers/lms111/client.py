@@ -20,13 +20,12 @@ import asyncio
 import contextlib
 import os
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable, Optional
+from typing import Optional
 
 from agv_runtime.drivers.lms111.commands import DataConfig, DeviceStatus, ScanConfig, login_params
 from agv_runtime.drivers.lms111.convert import MountPose, ScanFrame, to_scan
-from agv_runtime.drivers.lms111.scandata import decode_scandata
-from agv_runtime.drivers.lms111.settings import Lms111Settings
 from agv_runtime.drivers.lms111.errors import (
     SCANCFG_ERRORS,
     STLMS_STATES,
@@ -39,6 +38,8 @@ from agv_runtime.drivers.lms111.errors import (
     StreamLost,
 )
 from agv_runtime.drivers.lms111.framing import FramerStats, make_framer
+from agv_runtime.drivers.lms111.scandata import decode_scandata
+from agv_runtime.drivers.lms111.settings import Lms111Settings
 from agv_runtime.drivers.lms111.telegram import ANSWER_TYPES, Telegram, build_telegram, parse_telegram
 from agv_runtime.drivers.lms111.values import Param, u8
 
@@ -149,7 +150,7 @@ class Lms111Client:
         self._emit("connecting", f"connecting to {cfg.host}:{cfg.port} ({cfg.dialect})")
         try:
             reader, writer = await asyncio.wait_for(asyncio.open_connection(cfg.host, cfg.port), cfg.connect_timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise LidarError(f"cannot reach {cfg.host}:{cfg.port}: no answer within {cfg.connect_timeout:g} s") from None
         except OSError as exc:
             reason = os.strerror(exc.errno) if exc.errno else str(exc)
@@ -204,7 +205,7 @@ class Lms111Client:
             self._writer.write(build_telegram(kind, name, params, self.cfg.dialect))
             await self._writer.drain()
             return await asyncio.wait_for(fut, self.cfg.reply_timeout)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             raise ReplyTimeout(
                 f"no reply to {label} from {self.cfg.host}:{self.cfg.port} within {self.cfg.reply_timeout:g} s"
                 f" (is lidar.dialect={self.cfg.dialect} right for this port?)"

@@ -38,12 +38,12 @@ class ScanConfig:
         return [u32(self.frequency), u16(self.sectors), u32(self.resolution), i32(self.start_angle), i32(self.stop_angle)]
 
     @classmethod
-    def read(cls, r) -> "ScanConfig":
+    def read(cls, r) -> ScanConfig:
         return cls(r.u32("scan frequency"), r.u16("sectors"), r.u32("angular resolution"),
                    r.i32("start angle"), r.i32("stop angle"))
 
     @classmethod
-    def from_hz_deg(cls, frequency_hz: float, resolution_deg: float) -> "ScanConfig":
+    def from_hz_deg(cls, frequency_hz: float, resolution_deg: float) -> ScanConfig:
         return cls(int(round(frequency_hz * 100)), 1, int(round(resolution_deg * 10000)))
 
     @property
@@ -68,7 +68,7 @@ class OutputRange:
         return [u16(self.sectors), u32(self.resolution), i32(self.start_angle), i32(self.stop_angle)]
 
     @classmethod
-    def read(cls, r) -> "OutputRange":
+    def read(cls, r) -> OutputRange:
         return cls(r.u16("sectors"), r.u32("angular resolution"), r.i32("start angle"), r.i32("stop angle"))
 
 
@@ -99,7 +99,7 @@ class DataConfig:
         ]
 
     @classmethod
-    def read(cls, r) -> "DataConfig":
+    def read(cls, r) -> DataConfig:
         echoes = r.byte("output channel")
         r.byte("output channel")
         remission = r.u8("remission")
@@ -129,6 +129,6 @@ class DeviceStatus:
                 u16(self.led1), u16(self.led2), u16(self.led3)]
 
     @classmethod
-    def read(cls, r) -> "DeviceStatus":
+    def read(cls, r) -> DeviceStatus:
         return cls(r.u16("status"), r.u16("temperature flag"), r.string("time"), r.string("date"),
                    r.u16("LED1"), r.u16("LED2"), r.u16("LED3"))

@@ -19,11 +19,11 @@ from typing import Optional
 
 import numpy as np
 
-from agv_runtime.types import Scan
 from agv_runtime.drivers.lms111.errors import DecodeError
 from agv_runtime.drivers.lms111.scandata import NO_RETURN_BELOW, Channel, ScanData, decode_scandata
 from agv_runtime.drivers.lms111.settings import Lms111Settings
 from agv_runtime.drivers.lms111.values import Dialect
+from agv_runtime.types import Scan
 
 _DEG = math.pi / 180.0
 SICK_TO_ROBOT = -math.pi / 2  # REP-103 angle = SICK angle - 90 deg
@@ -40,7 +40,7 @@ class MountPose:
     upside_down: bool = False
 
     @classmethod
-    def from_settings(cls, s: "Lms111Settings") -> "MountPose":
+    def from_settings(cls, s: Lms111Settings) -> MountPose:
         """From the client's settings (``lidar.mount_x/mount_y/mount_yaw/upside_down``)."""
         return cls(s.mount_x, s.mount_y, s.mount_yaw, s.upside_down)
 

@@ -8,13 +8,13 @@ telegram (counts and flags announce the conditional blocks), never from constant
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
 from agv_runtime.drivers.lms111.errors import DecodeError
-from agv_runtime.drivers.lms111.framing import unwrap_frame
+from agv_runtime.drivers.lms111.framing import unwrap_frame, wrap_frame
 from agv_runtime.drivers.lms111.values import (
     Dialect,
     check_dialect,
@@ -28,7 +28,6 @@ from agv_runtime.drivers.lms111.values import (
     u16,
     u32,
 )
-from agv_runtime.drivers.lms111.framing import wrap_frame
 
 SCANDATA = "LMDscandata"
 NO_RETURN_BELOW = 16  # values 0..15 are invalid/dazzled/reserved (LMS4400 OI p.56)

@@ -8,8 +8,8 @@ CoLa B ``sFA`` followed directly by a uint16 code.
 from __future__ import annotations
 
 import struct
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 from agv_runtime.drivers.lms111.errors import DecodeError
 from agv_runtime.drivers.lms111.framing import unwrap_frame, wrap_frame

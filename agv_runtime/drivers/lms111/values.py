@@ -13,7 +13,8 @@ dialects. Arrays are converted with numpy, never per value in Python.
 from __future__ import annotations
 
 import struct
-from typing import NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import NamedTuple
 
 import numpy as np
 

@@ -36,7 +36,7 @@ class Vda5050Adapter:
         self.bridge = Vda5050Bridge(self.machine, self.transport, self.routes)
         self.close_timeout = close_timeout
 
-    async def __aenter__(self) -> "Vda5050Adapter":
+    async def __aenter__(self) -> Vda5050Adapter:
         self.transport.start()
         v = self.cfg.vda5050
         log.info("vda5050: %s, broker %s:%d, mapId %s", self.ident.topic("{order,instantActions,state,...}"),

@@ -22,10 +22,11 @@ import queue
 import threading
 import time
 from collections import deque
-from typing import Any, Callable, Optional, Protocol
+from collections.abc import Callable
+from typing import Any, Optional, Protocol
 
 from agv_runtime.fleet.vda5050 import builders
-from agv_runtime.fleet.vda5050.machine import MachineSettings, MapCheck, RouteCheck, VehicleView, Vda5050Machine
+from agv_runtime.fleet.vda5050.machine import MachineSettings, MapCheck, RouteCheck, Vda5050Machine, VehicleView
 
 # Safety stop reasons that are a protective-field violation (the stop zone, and protective
 # fields should the supervisor report them under these names).

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import threading
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from typing import Any, Optional
 
 from agv_runtime.fleet.vda5050.states import Position, StateSnapshot, VisualizationSnapshot
@@ -22,7 +22,7 @@ TOPICS = ("order", "instantActions", "state", "visualization", "connection", "fa
 
 def timestamp(unix_s: float) -> str:
     """ISO 8601 UTC with milliseconds, e.g. ``2017-04-15T11:40:03.120Z``."""
-    dt = datetime.fromtimestamp(unix_s, tz=timezone.utc)
+    dt = datetime.fromtimestamp(unix_s, tz=UTC)
     return dt.strftime("%Y-%m-%dT%H:%M:%S.") + f"{dt.microsecond // 1000:03d}Z"
 
 

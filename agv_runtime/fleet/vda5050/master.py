@@ -12,8 +12,9 @@ from __future__ import annotations
 import threading
 import time
 import uuid
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Callable, Optional, Sequence
+from typing import Any, Optional
 
 import orjson
 
@@ -123,13 +124,13 @@ class MasterClient:
         self._auth = (username, password)
         self.errors: list[str] = []
 
-    def __enter__(self) -> "MasterClient":
+    def __enter__(self) -> MasterClient:
         return self.connect()
 
     def __exit__(self, *exc) -> None:
         self.close()
 
-    def connect(self, timeout: float = 5.0) -> "MasterClient":
+    def connect(self, timeout: float = 5.0) -> MasterClient:
         import paho.mqtt.client as mqtt
 
         c = mqtt.Client(callback_api_version=mqtt.CallbackAPIVersion.VERSION2,

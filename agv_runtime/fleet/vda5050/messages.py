@@ -13,8 +13,9 @@ Units as in the protocol: metres, radians, m/s; map frame of ``nodePosition.mapI
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any, Mapping, Optional
+from typing import Any, Optional
 
 import orjson
 
@@ -210,7 +211,7 @@ class _Reader:
             raise MessageError(self._p(key), f"expected an array, got {_kind(v)}")
         return v
 
-    def obj(self, key: str, required: bool = True) -> Optional["_Reader"]:
+    def obj(self, key: str, required: bool = True) -> Optional[_Reader]:
         v = self._get(key, required)
         if v is None and not required:
             return None

@@ -28,8 +28,9 @@ import queue
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import orjson
 
@@ -93,7 +94,7 @@ class MqttTransport:
         self.publish_errors = 0
 
     # ------------------------------------------------------------------ lifecycle
-    async def __aenter__(self) -> "MqttTransport":
+    async def __aenter__(self) -> MqttTransport:
         self.start()
         return self
 
@@ -104,7 +105,7 @@ class MqttTransport:
     def connected(self) -> bool:
         return self._connected.is_set()
 
-    def start(self) -> "MqttTransport":
+    def start(self) -> MqttTransport:
         import paho.mqtt.client as mqtt
 
         c = self.cfg

@@ -49,7 +49,7 @@ class ActionState:
     result: Optional[str] = None
     owner_sequence_id: Optional[int] = None  # the node/edge it belongs to (None: instant)
 
-    def to(self, status: ActionStatus, result: Optional[str] = None) -> "ActionState":
+    def to(self, status: ActionStatus, result: Optional[str] = None) -> ActionState:
         if status not in TRANSITIONS[self.status] and status != self.status:
             raise ValueError(f"action {self.action.action_id}: {self.status.value} -> {status.value} is not allowed")
         return ActionState(self.action, self.scope, status, result if result is not None else self.result,

@@ -19,7 +19,7 @@ def _split(name: str) -> tuple[str, str]:
     return family, short
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def schema_bytes(name: str) -> bytes:
     """The schema file's bytes, exactly as stored (what goes into the MCAP Schema record)."""
     family, short = _split(name)
