@@ -47,7 +47,7 @@ def test_hil_reaches_goal_and_the_log_replays_exactly(tmp_path):
         assert {t: s.name for t, s in schemas.items()} == {c.topic: c.schema for c in CHANNELS}
         telegrams, ticks, counts = {}, [], {}
         validators = {t: jsonschema.Draft7Validator(json.loads(s.data)) for t, s in schemas.items()}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for _schema, channel, message in reader.iter_messages(log_time_order=False):
             body = json.loads(message.data)
             counts[channel.topic] = counts.get(channel.topic, 0) + 1
             if counts[channel.topic] <= 20 or channel.topic == "/runtime/tick":

@@ -63,7 +63,7 @@ def test_odometry_on_a_known_trajectory():
     sl = sr = 0.0
     t = 0.0
     for dl_total, dr_total in segments:
-        for k in range(50):
+        for _ in range(50):
             sl += dl_total / 50
             sr += dr_total / 50
             t += 0.02

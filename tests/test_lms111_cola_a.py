@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import struct
 from contextlib import contextmanager
+from functools import partial
 from pathlib import Path
 from unittest import mock
 
@@ -200,7 +201,7 @@ def test_reader_fields_match_the_reference(tokens, trailing_space, pos, base, fi
     buf = b" ".join(tokens) + (b" " if trailing_space else b"")
     new, old = ColaAReader(buf, pos, base), ReferenceColaAReader(buf, pos, base)
     for field, n in fields:  # carries on after an error: the cursor must agree there too
-        assert outcome(lambda: read_field(new, field, n)) == outcome(lambda: read_field(old, field, n)), (field, n)
+        assert outcome(partial(read_field, new, field, n)) == outcome(partial(read_field, old, field, n)), (field, n)
 
 
 # ---------------------------------------------------------------- injected faults, offsets worked out here

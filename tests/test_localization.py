@@ -116,7 +116,7 @@ def test_odometry_noise_is_seeded_and_zero_params_are_identity():
 
     def run(params):
         c = OdometryCorruptor(params)
-        return np.array([c.update(l, r) for l, r in truth]), c
+        return np.array([c.update(left, right) for left, right in truth]), c
 
     same, _ = run(OdometryNoiseParams())
     assert np.allclose(same, truth)
@@ -213,7 +213,7 @@ def test_scan_is_placed_at_its_own_stamp(world):
     loc = ScanMatchLocalizer(grid, dataclasses.replace(CFG, update_period=0.0), TRACK)
     loc.reset(run[0][1], 0.0, rough=False)
     odo_offset = 0.05  # odometry overshoots: pose estimate runs ahead unless scans correct it
-    for n, (t, pose, left, right) in enumerate(run):
+    for n, (t, _pose, left, right) in enumerate(run):
         loc.update_odometry(WheelOdometry(t, left * (1 + odo_offset), right * (1 + odo_offset)))
         if n >= 5 and n % 5 == 0:
             t_old, pose_old = run[n - 5][0], run[n - 5][1]
@@ -234,7 +234,7 @@ def test_lost_when_scans_do_not_match_and_recovers(world):
     lost_at = None
     conf_low_at = None
     history = []
-    for t, pose in drive(
+    for t, _pose in drive(
         world, loc, run, OdometryCorruptor(OdometryNoiseParams()),
         scan_pose=lambda t, p: elsewhere if bad_from <= t < bad_to else p,
     ):

@@ -56,7 +56,10 @@ def test_phase_lock_converges_to_lag_after_scan_arrivals():
     """Scans arrive every 20 ms at phase 7 ms; ticks (80 ms) settle 2 ms after an arrival."""
     scan_period, lag = 0.02, 0.002
     sched = TickScheduler(T, start=0.0)
-    arrivals = lambda t: 0.007 + scan_period * ((t - 0.007) // scan_period)  # newest arrival <= t
+
+    def arrivals(t: float) -> float:  # the newest arrival <= t
+        return 0.007 + scan_period * ((t - 0.007) // scan_period)
+
     for _ in range(200):
         d = sched.deadline
         sched.complete(d, d + 0.001)

@@ -23,7 +23,7 @@ def test_redecoding_received_frames_gives_the_controllers_feedback_bit_for_bit(p
             await rig.start()
             g = rig.cfg.drives.gear_ratio
             snapshots = []
-            for k in range(12):
+            for _ in range(12):
                 ctl.command_wheels(300 * 2 * math.pi / 60 / g, -150 * 2 * math.pi / 60 / g)
                 await asyncio.sleep(0.04)
                 n_rx = sum(1 for d, _, _ in received if d == "rx")

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from agv_runtime.cli import main as cli_main
@@ -261,7 +262,7 @@ def test_crash_loses_at_most_one_second_and_is_recovered(tmp_path: Path):
     crashed = tmp_path / "crashed.mcap"
     shutil.copyfile(rec.files[0], crashed)  # what the disk holds at the crash
     rec.close()
-    with pytest.raises(Exception):
+    with pytest.raises(McapError):  # no footer yet: the reader stops at the end of the file
         with open(crashed, "rb") as f:
             list(make_reader(f).iter_messages())
     out = tmp_path / "recovered.mcap"
@@ -697,7 +698,7 @@ def test_can_traffic_costs_about_two_messages_per_tick_not_one_per_frame(tmp_pat
                 rx_seq += 1
         rec.record_pose(Pose2D(0.1 * k, 0.0, 0.0), t)
         rec.kick()
-        assert wait_for(lambda: rec.status.can_frames == (k + 1) * 18)  # this tick's drain is written
+        assert wait_for(lambda k=k: rec.status.can_frames == (k + 1) * 18)  # this tick's drain is written
     status = rec.close()
     rx, tx = can_batches(rec.files[0], "/can/rx"), can_batches(rec.files[0], "/can/tx")
     assert status.can_frames == 18 * ticks and status.dropped == 0

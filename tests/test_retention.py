@@ -251,7 +251,7 @@ def _feed_until(rec: McapRecorder, cond, timeout: float = 60.0, clock: FakeClock
         ok = rec.record_scan(scan_at(stamp))
         k += 1
         if lockstep and ok:
-            wait_for(lambda: rec.status.messages > before or not rec.recording, what="the writer")
+            wait_for(lambda before=before: rec.status.messages > before or not rec.recording, what="the writer")
         elif pace > 0.0:
             time.sleep(pace)
         elif k % 4 == 0:

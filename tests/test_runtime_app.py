@@ -179,7 +179,7 @@ def test_sd_notify_ready_watchdog_status_stopping(tmp_path):
 
     async def body():
         env = {"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "400000"}
-        async with AppRig(tmp_path, env=env) as rig:
+        async with AppRig(tmp_path, env=env):
             assert await wait_for(lambda: (pump(), any("WATCHDOG=1" in m for m in msgs))[1], 8.0)
             await asyncio.sleep(0.6)
             pump()

@@ -106,7 +106,6 @@ def test_obstacle_stop_holds_turning_too_when_configured_or_combined():
 def test_stop_zone_ignores_returns_beside_and_behind():
     from agv_runtime.control.safety import stop_zone_gap
 
-    angles = np.array([-math.pi / 2, 0.0, math.pi / 2, math.pi])
     # 0.32 m to the right, 1.0 m ahead, 0.31 m to the left, 0.3 m behind; disk 0.25, margin 0.05.
     scan = Scan(0.0, -math.pi / 2, math.pi / 2, np.array([0.32, 1.0, 0.31, 0.3]), np.ones(4, bool))
     assert stop_zone_gap(scan, 0.25, 0.05) == pytest.approx(1.0 - 0.30)

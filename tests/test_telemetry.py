@@ -150,7 +150,7 @@ def test_goals_validated_and_queued_when_commands_accepted():
                 reasons = []
                 await wait_for(lambda: reasons.extend(drain(rejected)) or len(reasons) >= len(bad))
                 assert len(reasons) == len(bad)
-                for (payload, why), body in zip(bad, reasons):
+                for (_payload, why), body in zip(bad, reasons):
                     assert why in body["reason"] and body["command"] == "goal"
                 assert tel.commands.empty()
                 client.put("agv/r1/cmd/stop", json.dumps({"reason": "operator"}))

@@ -67,7 +67,7 @@ class EncoderOdometry:
         )
 
 
-def odometry_velocity(previous: Optional[WheelOdometry], current: WheelOdometry, track_width: float,
+def odometry_velocity(previous: WheelOdometry | None, current: WheelOdometry, track_width: float,
                       last: VelocityCommand = VelocityCommand(0.0, 0.0)) -> VelocityCommand:
     """Body velocity (m/s, rad/s) between two consecutive cumulative wheel-travel samples:
     ``v = (dL + dR) / 2 / dt``, ``omega = (dR - dL) / track_width / dt``. Zero without an

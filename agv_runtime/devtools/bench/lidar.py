@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from functools import partial
 
 import numpy as np
 
@@ -57,18 +58,15 @@ def run(args: argparse.Namespace) -> dict:
         raw = encode_scandata(scan, dialect)
         assert np.array_equal(decode_scandata(raw, dialect).channels16[0].data, scan.channels16[0].data)
         stream = raw * 20
-        framer = make_framer(dialect)
-
-        def frame_stream():
-            framer.feed(stream)
-
-        decode = _time_us(lambda: decode_scandata(raw, dialect), args.repeat)
+        # partial binds this iteration's telegram and framer (a closure would see the last one's).
+        frame_stream = partial(make_framer(dialect).feed, stream)
+        decode = _time_us(partial(decode_scandata, raw, dialect), args.repeat)
         out[dialect] = {
             "telegram_bytes": len(raw),
             "decode": decode,
-            "decode_to_scan": _time_us(lambda: decode_frame(raw, dialect), args.repeat),
+            "decode_to_scan": _time_us(partial(decode_frame, raw, dialect), args.repeat),
             "framer_per_telegram_us": _time_us(frame_stream, max(10, args.repeat // 20))["median_us"] / 20,
-            "encode": _time_us(lambda: encode_scandata(scan, dialect), max(10, args.repeat // 4)),
+            "encode": _time_us(partial(encode_scandata, scan, dialect), max(10, args.repeat // 4)),
             "target_us": TARGET_US[dialect],
             "meets_target": decode["median_us"] <= TARGET_US[dialect],
         }

@@ -99,7 +99,7 @@ def run(args: argparse.Namespace) -> dict:
     loc = ScanMatchLocalizer(grid, cfg, TRACK)
     loc.reset(run_truth[0][1], 0.0, rough=False)
     update_ms, update_cpu_ms, errors, head_errors = [], [], [], []
-    for n, (t, pose, _, _) in enumerate(run_truth):
+    for n, (_t, pose, _, _) in enumerate(run_truth):
         loc.update_odometry(odometry[n])
         scan = scans.get(n)
         if scan is None:

@@ -300,11 +300,11 @@ def _gil_case(n: int, repeats: int) -> dict:
     for name, job in jobs.items():
         thread[name] = thread_probe(job)
     cpu = thread["cpu_control_nogil_busy_loop"]["max_gap_ms"]
-    for name, r in thread.items():
+    for r in thread.values():
         r["excess_over_cpu_ms"] = r["max_gap_ms"] - cpu
     loop_out = asyncio.run(asyncio_main())
     idle = loop_out["idle"]["max_late_ms"]
-    for name, r in loop_out.items():
+    for r in loop_out.values():
         r["excess_over_idle_ms"] = r["max_late_ms"] - idle
     return {"thread_ticker": thread, "asyncio_loop": loop_out}
 

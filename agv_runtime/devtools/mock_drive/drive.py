@@ -312,7 +312,7 @@ class MockDrive:
             self.nodes[n.node_id] = fresh
             self._boot(fresh, now)
         elif cmd == codec.NmtCommand.RESET_COMMUNICATION:
-            for (index, sub), e in n.od.items():
+            for (index, _sub), e in n.od.items():
                 if COMM_RANGE[0] <= index <= COMM_RANGE[1]:
                     e.value = e.default
             self._boot(n, now)

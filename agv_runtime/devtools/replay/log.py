@@ -222,7 +222,7 @@ def read_log(paths: Sequence[str | Path]) -> LogContents:
         telegrams: dict[int, Telegram] = {}
         total = 0
         for p, _, reader in opened:
-            for _, channel, msg in _messages(reader, ["/lidar/telegram"]):
+            for _, _channel, msg in _messages(reader, ["/lidar/telegram"]):
                 total += 1
                 body = _json(p, "/lidar/telegram", msg.data, msg.log_time)
                 seq = body.get("seq")

@@ -224,8 +224,6 @@ def _astar8(free, si, sj, gi, gj):  # pragma: no cover - compiled
 def _line_of_sight(free, ai, aj, bi, bj):  # pragma: no cover - compiled
     """Every lattice cell the segment between the centres of (ai, aj) and (bi, bj) touches is
     free (supercover: through a corner both side cells count)."""
-    x0 = ai + 0.5
-    y0 = aj + 0.5
     dx = float(bi - ai)
     dy = float(bj - aj)
     i = ai

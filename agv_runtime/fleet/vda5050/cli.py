@@ -199,7 +199,7 @@ def _send_order(args) -> int:
         last_key = None
         seen = 0
         while time.monotonic() < end:
-            master.wait_for(lambda s: len(s.states) > seen, min(1.0, max(0.0, end - time.monotonic())))
+            master.wait_for(lambda s, seen=seen: len(s.states) > seen, min(1.0, max(0.0, end - time.monotonic())))
             states = list(master.seen.states)
             for s in states[seen:]:
                 key = _transition_key(s)
