@@ -139,7 +139,8 @@ class ReferenceColaAReader:
         if n == 0:
             return np.zeros(0, dtype=_ARRAY_DTYPES[bits])
         if i + n > self.starts.size:
-            raise DecodeError(self.base + len(self.buf), f"telegram ends inside {what} ({n} values declared, {self.starts.size - i} tokens left)")
+            raise DecodeError(self.base + len(self.buf),
+                              f"telegram ends inside {what} ({n} values declared, {self.starts.size - i} tokens left)")
         s = self.starts[i : i + n]
         e = self.ends[i : i + n]
         lengths = e - s

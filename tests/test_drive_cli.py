@@ -56,7 +56,8 @@ def test_drive_jog_text_output_zlac(capsys):
 
 
 def test_drive_jog_no_drive_is_one_line_exit_2(capsys):
-    rc = main(["drive-jog", "--set", f"can.channel=nobody-{uuid.uuid4().hex[:6]}", *FAST, "--left", "10", "--right", "10", "--seconds", "1"])
+    rc = main(["drive-jog", "--set", f"can.channel=nobody-{uuid.uuid4().hex[:6]}", *FAST,
+               "--left", "10", "--right", "10", "--seconds", "1"])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert err.startswith("agv drive-jog: drive node 1 does not answer")

@@ -37,7 +37,8 @@ def test_pdo_mapping_entries_and_zlac_tpdo_example():
     assert codec.mapping_entry(0x60FF, 1, 32) == 0x60FF0120
     assert codec.parse_mapping_entry(0x606C0320) == (0x606C, 3, 32)
     # [ZL-MAN §2.6.3]: TPDO0 mapped with 606C:03 -> "23 00 1A 01 20 00 6C 60"
-    assert codec.sdo_download_request(0x1A00, 1, codec.pack_value(codec.mapping_entry(0x606C, 3, 32), "u32")) == h("23 00 1A 01 20 03 6C 60")
+    mapping = codec.pack_value(codec.mapping_entry(0x606C, 3, 32), "u32")
+    assert codec.sdo_download_request(0x1A00, 1, mapping) == h("23 00 1A 01 20 03 6C 60")
     assert codec.pack_pdo((100, -100), ("i32", "i32")) == h("64 00 00 00 9C FF FF FF")
     assert codec.unpack_pdo(h("27 02 E8 03 00 00"), ("u16", "i32")) == (0x0227, 1000)
     assert codec.unpack_pdo(h("27 02"), ("u16", "i32")) is None  # wrong length: dropped

@@ -52,7 +52,8 @@ def test_a_master_drives_the_hil_robot_and_a_killed_robot_leaves_connectionbroke
 
             def wait(pred, what: str, timeout: float = PHASE) -> None:
                 if not m.wait_for(pred, timeout):
-                    raise AssertionError(f"timed out after {time.monotonic() - t_start:.1f} s waiting for {what}; last state {m.seen.state}\n--- robot log:\n{log()}")
+                    raise AssertionError(f"timed out after {time.monotonic() - t_start:.1f} s waiting for {what}; "
+                                         f"last state {m.seen.state}\n--- robot log:\n{log()}")
 
             def last(key):
                 return None if m.seen.state is None else m.seen.state.get(key)

@@ -84,8 +84,9 @@ def test_invalid_json_is_refused_with_the_byte_offset():
 
 
 def test_instant_actions_parse_and_duplicates_are_named():
-    ok = parse_instant_actions(orjson.dumps(instant_message(IDENT, 1, [action("startPause", "HARD", "p1"),
-                                                                        action("initPosition", "NONE", "i1", x=1, y=2.0, theta=0.0, mapId="hall")])))
+    actions = [action("startPause", "HARD", "p1"),
+               action("initPosition", "NONE", "i1", x=1, y=2.0, theta=0.0, mapId="hall")]
+    ok = parse_instant_actions(orjson.dumps(instant_message(IDENT, 1, actions)))
     assert [a.action_type for a in ok.actions] == ["startPause", "initPosition"]
     assert ok.actions[1].parameter("y") == 2.0 and ok.actions[1].parameter("mapId") == "hall"
     dup = instant_message(IDENT, 2, [action("stateRequest", action_id="s"), action("stateRequest", action_id="s")])

@@ -33,8 +33,10 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "logs": ("agv_runtime.cli.logs", "list the recorder's log folder (files, spans, sizes, state) or apply retention by hand"),
     "drive-jog": ("agv_runtime.cli.drive_jog", "bring the wheel drives up, run them at given wheel rpm, print feedback, stop"),
     "mock-drive": ("agv_runtime.devtools.mock_drive.cli", "run a mock CANopen wheel drive (cia402 or zlac8015d) on a CAN bus"),
-    "sim": ("agv_runtime.devtools.sim.cli", "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
-    "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark in fast mode, hybrid planner vs two baselines: the scenario suite, or generated worlds (--family)"),
+    "sim": ("agv_runtime.devtools.sim.cli",
+            "run a scenario in the simulated world (real-time HIL, or --fast lockstep) and print the summary"),
+    "bench-nav": ("agv_runtime.devtools.bench.nav", "navigation benchmark in fast mode, hybrid planner vs two "
+                  "baselines: the scenario suite, or generated worlds (--family)"),
     "run": ("agv_runtime.cli.run", "run the onboard runtime: LiDAR, drives, planner, safety, MCAP, Zenoh (systemd service)"),
     "config": ("agv_runtime.cli.config", "where the shipped configs, maps and scenarios are; the merged config as YAML"),
     "vda5050": ("agv_runtime.fleet.vda5050.cli", "a small VDA 5050 master over MQTT: send-order FILE.yaml, watch"),

@@ -358,7 +358,9 @@ def aggregate(results: Sequence[dict]) -> dict:
                                                        "p90": round(float(np.percentile(mt, 90)), 3)},
         "id_switches": tot["id_switches"],
         "reacquired": tot["reacquired"],
-        "id_switches_per_person_minute": round(tot["id_switches"] / max(1e-9, sum(r["people"] * r["minutes"] for r in people_cases)), 4) if people_cases else None,
+        "id_switches_per_person_minute": (
+            round(tot["id_switches"] / max(1e-9, sum(r["people"] * r["minutes"] for r in people_cases)), 4)
+            if people_cases else None),
         "recall": round(tot["vis_matched"] / tot["vis_n"], 4) if tot["vis_n"] else None,
         "moving_recall": round(tot["walk_moving"] / tot["walk_n"], 4) if tot["walk_n"] else None,
         "false_moving_tracks_per_min": round(tot["false_moving_ids"] / max(1e-9, tot["minutes"]), 4),

@@ -215,7 +215,8 @@ def cluster_returns(scan: Scan, idx: np.ndarray, px: np.ndarray, py: np.ndarray,
         p = np.array([pose.x, pose.y, math.cos(pose.theta), math.sin(pose.theta)])
         k = _segment(np.ascontiguousarray(idx, dtype=np.int64), np.ascontiguousarray(px, dtype=np.float64),
                      np.ascontiguousarray(py, dtype=np.float64), np.ascontiguousarray(rng, dtype=np.float64),
-                     np.ascontiguousarray(scan.ranges), np.ascontiguousarray(scan.valid), abs(float(scan.angle_increment)), float(cfg.jump_distance),
+                     np.ascontiguousarray(scan.ranges), np.ascontiguousarray(scan.valid),
+                     abs(float(scan.angle_increment)), float(cfg.jump_distance),
                      float(cfg.jump_ratio), int(cfg.max_gap_beams), int(cfg.min_points), float(cfg.max_extent),
                      float(cfg.min_radius), float(cfg.max_radius), float(cfg.max_range), p, xy, r, ext, n, occ, label)
     return Clusters(xy=xy[:k], radius=r[:k], extent=ext[:k], count=n[:k], occluded=occ[:k], label=label)

@@ -53,16 +53,25 @@ class DrivesConfig:
     sdo_timeout: float = spec(0.3, gt=0.0, le=10.0, doc="SDO response timeout (s)")
     state_timeout: float = spec(1.0, gt=0.0, le=30.0, doc="timeout (s) for each CiA 402 state step to show on the statusword")
     command_timeout: float = spec(0.3, gt=0.0, le=10.0, doc="no command_wheels call within this time (s): wheels commanded to zero")
-    rpdo_period: float = spec(0.05, gt=0.0, le=1.0, doc="the velocity RPDO is re-sent at least this often (s) to keep the drive's comm watchdog fed")
+    rpdo_period: float = spec(
+        0.05, gt=0.0, le=1.0, doc="the velocity RPDO is re-sent at least this often (s) to keep the drive's comm watchdog fed"
+    )
     tpdo_period_ms: int = spec(20, ge=1, le=1000, doc="TPDO event timer (ms) for statusword, velocity and position feedback")
-    comm_loss_ms: int = spec(500, ge=0, le=65535, doc="drive stops by itself after this much master silence (ms): 0x2000 (zlac8015d) or the 0x1016 consumer time with 0x6007 (cia402); 0 = off")
-    abort_connection_option: int = spec(3, ge=-32768, le=32767, doc="cia402: 0x6007 action on lost master heartbeat: 1 fault, 2 disable voltage, 3 quick stop")
+    comm_loss_ms: int = spec(
+        500, ge=0, le=65535, doc="drive stops by itself after this much master silence (ms): 0x2000 (zlac8015d) or "
+        "the 0x1016 consumer time with 0x6007 (cia402); 0 = off"
+    )
+    abort_connection_option: int = spec(
+        3, ge=-32768, le=32767, doc="cia402: 0x6007 action on lost master heartbeat: 1 fault, 2 disable voltage, 3 quick stop"
+    )
     master_node_id: int = spec(127, ge=1, le=127, doc="cia402: node id of this computer's heartbeat, consumed by the drives (0x1016)")
     master_heartbeat_ms: int = spec(100, ge=10, le=10000, doc="cia402: this computer's heartbeat period (ms)")
     supervision_period: float = spec(0.01, gt=0.0, le=0.5, doc="period (s) of the supervision loop in run()")
     recovery_interval: float = spec(1.0, gt=0.0, le=60.0, doc="seconds between recovery attempts of a faulted drive")
     auto_recover: bool = spec(True, doc="re-initialise a faulted drive automatically once it answers again")
-    stop_timeout: float = spec(1.0, ge=0.0, le=30.0, doc="stop(): wait at most this long (s) for the wheels to stand still before disabling")
+    stop_timeout: float = spec(
+        1.0, ge=0.0, le=30.0, doc="stop(): wait at most this long (s) for the wheels to stand still before disabling"
+    )
 
     def validate(self) -> None:
         for key in ("left_polarity", "right_polarity"):

@@ -17,7 +17,9 @@ class LocalizationConfig:
     initial_pose_rough: bool = spec(
         True, doc="treat an initial pose (mission.initial_pose, cmd/initial_pose) as rough: global search around it"
     )
-    update_period: float = spec(0.1, ge=0.0, doc="minimum time between scan matches (s, 10 % slack for jitter); scans in between are skipped")
+    update_period: float = spec(
+        0.1, ge=0.0, doc="minimum time between scan matches (s, 10 % slack for jitter); scans in between are skipped"
+    )
     sigma: float = spec(0.1, gt=0.0, doc="likelihood-field standard deviation (m)")
     max_distance: float = spec(0.5, gt=0.0, doc="distance-field clamp (m); points farther from the map score 0")
     angular_resolution: float = spec(math.radians(0.5), gt=0.0, doc="finest rotation step of the search (rad)")
@@ -32,7 +34,10 @@ class LocalizationConfig:
     min_points: int = spec(30, ge=3, doc="a scan with fewer valid points is not matched")
     score_floor: float = spec(0.2, ge=0.0, lt=1.0, doc="match score (mean likelihood) that maps to confidence 0")
     score_good: float = spec(0.7, gt=0.0, le=1.0, doc="match score that maps to confidence 1")
-    min_match_score: float = spec(0.3, ge=0.0, le=1.0, doc="a tracking match below this score corrects nothing; the scan is searched again in the global window")
+    min_match_score: float = spec(
+        0.3, ge=0.0, le=1.0,
+        doc="a tracking match below this score corrects nothing; the scan is searched again in the global window",
+    )
     accept_score: float = spec(0.8, ge=0.0, le=1.0, doc="a global search result is taken as the pose at or above this score")
     confidence_time_constant: float = spec(0.5, gt=0.0, doc="smoothing time constant of the confidence (s)")
     min_confidence: float = spec(0.3, ge=0.0, le=1.0, doc="below this confidence the lost timer runs")

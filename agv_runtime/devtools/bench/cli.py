@@ -19,9 +19,12 @@ BENCHES: dict[str, tuple[str, str]] = {
     "local": ("agv_runtime.devtools.bench.local", "HybridPlanner.step() at 541/1081 beams with switching vs a textbook DWA"),
     "fields": ("agv_runtime.devtools.bench.fields", "safety fields per 541-beam scan: point-in-polygon, evaluate, max_field_speed"),
     "drives": ("agv_runtime.devtools.bench.drives", "per-period CAN drive path: command -> RPDO bytes, TPDO decode"),
-    "tracking": ("agv_runtime.devtools.bench.tracking", "Tracker.update() per 541-beam scan: people in a hall, and a map-less clutter stress case"),
-    "loop": ("agv_runtime.devtools.bench.loop", "live runtime tick compute/jitter/CPU with recorder and telemetry on (mock LMS111 + drive)"),
-    "soak": ("agv_runtime.devtools.bench.soak", "the unmodified `agv run` for N minutes against the mocks: RSS, CPU, threads, fds, tick p99, log rate every 10 s"),
+    "tracking": ("agv_runtime.devtools.bench.tracking",
+                 "Tracker.update() per 541-beam scan: people in a hall, and a map-less clutter stress case"),
+    "loop": ("agv_runtime.devtools.bench.loop",
+             "live runtime tick compute/jitter/CPU with recorder and telemetry on (mock LMS111 + drive)"),
+    "soak": ("agv_runtime.devtools.bench.soak", "the unmodified `agv run` for N minutes against the mocks: RSS, CPU, "
+             "threads, fds, tick p99, log rate every 10 s"),
 }
 
 

@@ -11,7 +11,8 @@ from typing import Optional
 
 from agv_runtime.devtools.monitor.fleet import Fleet, RobotStatus
 
-HEADER = f"{'ROBOT':<12} {'LINK':<7} {'X m':>8} {'Y m':>8} {'HDG°':>6} {'V m/s':>6} {'W r/s':>6} {'MODE':<9} {'HEALTH':<8} {'AGE s':>5}  ALARMS"
+HEADER = (f"{'ROBOT':<12} {'LINK':<7} {'X m':>8} {'Y m':>8} {'HDG°':>6} {'V m/s':>6} {'W r/s':>6} "
+          f"{'MODE':<9} {'HEALTH':<8} {'AGE s':>5}  ALARMS")
 
 
 def _f(v: Optional[float], fmt: str, width: int) -> str:

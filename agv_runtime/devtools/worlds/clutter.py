@@ -164,7 +164,8 @@ def build(rng: np.random.Generator, seed: int) -> Draft:
               "survive": survive, "rows": rows, "cols": cols, "density": round(float(cells.mean()), 4),
               "obstacles": len(rects), "carved": carved}
     desc = (f"{variant} clutter field ({level}: fill {fill}, {iterations} smoothing, density "
-            f"{params['density']:.2f}), {rows * CELL:.2f} x {cols * CELL:.2f} m, {len(rects)} obstacles{', corridor carved' if carved else ''}, radius {radius}")
+            f"{params['density']:.2f}), {rows * CELL:.2f} x {cols * CELL:.2f} m, {len(rects)} obstacles"
+            f"{', corridor carved' if carved else ''}, radius {radius}")
     return Draft(grid=canvas.grid("clutter"), start=Pose2D(sx, sy, heading), goals=((gx, gy),), radius=radius,
                  boxes=boxes, params=params, description=desc, time_limit=TIME_LIMIT)
 
