@@ -86,7 +86,7 @@ class Scan:
     range_max: float = 20.0
     range_min: float = 0.05
     intensities: Optional[np.ndarray] = None
-    _angles: np.ndarray = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+    _angles: np.ndarray = field(init=False, repr=False, compare=False)  # set by __post_init__
 
     def __post_init__(self) -> None:
         ranges = np.asarray(self.ranges, dtype=np.float64)

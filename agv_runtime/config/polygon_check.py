@@ -16,7 +16,7 @@ import numpy as np
 _EPS = 1e-9
 
 
-def polygon_problem(vertices: Sequence[Sequence[float]]) -> Optional[str]:
+def polygon_problem(vertices: Sequence[Sequence[float]] | np.ndarray) -> Optional[str]:
     """Why ``vertices`` (a closed ring, last vertex not repeated) is not a usable field: fewer
     than 3 vertices, a repeated vertex, self-crossing edges, not convex, or no area; None when
     it is a simple convex polygon (either orientation)."""

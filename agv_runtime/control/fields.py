@@ -136,13 +136,13 @@ class FieldSet:
         travel = [stopping_distance(v, cfg.brake_decel, cfg.reaction_time, cfg.margin) for v in bounds]
         self.stopping = np.asarray(travel)
 
-        def front(explicit, extra: Sequence[float], key: str) -> list[ConvexPolygon]:
+        def front(explicit: Any, extra: Sequence[float], key: str) -> list[ConvexPolygon]:
             if explicit is not None:
                 return [_polygon(p, f"safety.fields.{key}[{i}]") for i, p in enumerate(explicit)]
             return [ConvexPolygon.from_vertices(swept_disk_front(self.radius + self.lateral[i], travel[i] + extra[i]))
                     for i in range(k)]
 
-        def rear(explicit, mirror_of: list[ConvexPolygon], key: str) -> list[ConvexPolygon]:
+        def rear(explicit: Any, mirror_of: list[ConvexPolygon], key: str) -> list[ConvexPolygon]:
             if explicit is not None:
                 return [_polygon(p, f"safety.fields.{key}[{i}]") for i, p in enumerate(explicit)]
             return [p.mirrored() for p in mirror_of]
@@ -249,14 +249,14 @@ class FieldSet:
             ttc=ttc, approach_cap=cap_a, cap_forward=cap_f, cap_reverse=cap_r,
         )
 
-    def _first_violated(self, counts) -> int:
+    def _first_violated(self, counts: Sequence[int]) -> int:
         """Index of the first range whose count (a sequence) reaches min_points; -1: none."""
         for j, n in enumerate(counts):
             if n >= self.min_points:
                 return j
         return -1
 
-    def _warning_cap(self, counts: list) -> float:
+    def _warning_cap(self, counts: Sequence[int]) -> float:
         j = self._first_violated(counts)
         return math.inf if j < 0 else self._bounds[max(j - 1, 0)]
 
@@ -310,7 +310,8 @@ def _polygon(vertices: Any, key: str) -> ConvexPolygon:
 
 
 @njit("int64(float64[:, ::1], float64[::1], float64[::1], float64, float64, int64)", nogil=True, cache=True)
-def _first_hit(pts, xs, ys, r2, reach2, min_points):  # pragma: no cover - compiled
+def _first_hit(pts: np.ndarray, xs: np.ndarray, ys: np.ndarray, r2: float, reach2: float,
+               min_points: int) -> int:  # pragma: no cover - compiled
     steps = xs.shape[0]
     hits = np.zeros(steps, dtype=np.int64)
     for i in range(pts.shape[0]):

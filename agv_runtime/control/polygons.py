@@ -16,6 +16,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
 from agv_runtime.config.polygon_check import polygon_problem
@@ -34,7 +35,7 @@ class ConvexPolygon:
     offsets: np.ndarray
 
     @classmethod
-    def from_vertices(cls, vertices: Sequence[Sequence[float]]) -> ConvexPolygon:
+    def from_vertices(cls, vertices: Sequence[Sequence[float]] | np.ndarray) -> ConvexPolygon:
         """Raises ValueError (the :func:`polygon_problem` text) for an unusable polygon."""
         problem = polygon_problem(vertices)
         if problem is not None:
@@ -69,7 +70,8 @@ class ConvexPolygon:
     def contains(self, points_xy: np.ndarray) -> np.ndarray:
         """bool per point (N, 2): inside or on the boundary."""
         p = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
-        return np.all(self.normals @ p.T <= self.offsets[:, None], axis=0)
+        inside: np.ndarray = np.all(self.normals @ p.T <= self.offsets[:, None], axis=0)
+        return inside
 
     def count(self, points_xy: np.ndarray) -> int:
         """Points (N, 2) inside or on the boundary (compiled; same test as :meth:`contains`)."""
@@ -126,7 +128,7 @@ class PolygonStack:
 _NO_POINTS = np.zeros((0, 2), dtype=np.float64)
 
 
-def as_points(points_xy) -> np.ndarray:
+def as_points(points_xy: npt.ArrayLike | None) -> np.ndarray:
     """(N, 2) C-contiguous float64 view or copy of ``points_xy`` (None: no points)."""
     if points_xy is None:
         return _NO_POINTS
@@ -136,7 +138,8 @@ def as_points(points_xy) -> np.ndarray:
 
 @njit("int64[::1](float64[:, ::1], float64[:, ::1], float64[::1], int64, int64, float64, float64, float64, float64)",
       nogil=True, cache=True)
-def _count_inside(pts, normals, offsets, k, m, xmin, xmax, ymin, ymax):  # pragma: no cover - compiled
+def _count_inside(pts: np.ndarray, normals: np.ndarray, offsets: np.ndarray, k: int, m: int, xmin: float,
+                  xmax: float, ymin: float, ymax: float) -> np.ndarray:  # pragma: no cover - compiled
     counts = np.zeros(k, dtype=np.int64)
     for i in range(pts.shape[0]):
         x = pts[i, 0]

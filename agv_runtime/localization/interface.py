@@ -7,7 +7,7 @@ which one it has. Pure: time is passed in, no clocks or I/O.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Optional, Protocol
+from typing import Any, Optional, Protocol
 
 # WheelOdometry is a shared value type (the drive driver produces it); re-exported here because
 # the estimator interface is where the core has always taken it from.
@@ -47,5 +47,5 @@ class PoseEstimator(Protocol):
     def estimate(self) -> Optional[PoseEstimate]:
         """The newest estimate, or None before the first reset."""
 
-    def status_dict(self) -> dict:
+    def status_dict(self) -> dict[str, Any]:
         """The estimator's own state for telemetry (JSON-ready; empty when it has none)."""

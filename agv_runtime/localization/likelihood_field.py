@@ -121,7 +121,7 @@ def build_likelihood_field(
     return LikelihoodField(grid, float(sigma), float(max_distance), int(pad), distance, likelihood, tuple(levels))
 
 
-_CACHE: weakref.WeakKeyDictionary[GridMap, dict[tuple, LikelihoodField]] = weakref.WeakKeyDictionary()
+_CACHE: weakref.WeakKeyDictionary[GridMap, dict[tuple[float, ...], LikelihoodField]] = weakref.WeakKeyDictionary()
 
 
 def likelihood_field_for(

@@ -31,17 +31,20 @@ from __future__ import annotations
 import math
 from collections import deque
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import TYPE_CHECKING, Any, Literal, Optional
 
 import numpy as np
 
 from agv_runtime.config.sections.localization import LocalizationConfig
 from agv_runtime.control.odometry import integrate_wheel_travel
-from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
+from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
 from agv_runtime.localization.likelihood_field import likelihood_field_for
 from agv_runtime.localization.scan_matcher import CorrelativeScanMatcher, MatchResult, SearchWindow
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.types import Pose2D, Scan, wrap_angle
+
+if TYPE_CHECKING:
+    from agv_runtime.config import Config
 
 N_LEVELS = 4  # resolution levels of the likelihood pyramid: 1, 2, 4, 8 cells
 
@@ -76,7 +79,7 @@ class LocalizationStatus:
     sparse: int
     widened: int
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         return dict(self.__dict__)
 
 
@@ -236,7 +239,7 @@ class ScanMatchLocalizer:
     def last_match(self) -> Optional[MatchResult]:
         return self._last_match
 
-    def status_dict(self) -> dict:
+    def status_dict(self) -> dict[str, Any]:
         return self.status().as_dict()
 
     def status(self) -> LocalizationStatus:
@@ -284,7 +287,8 @@ class ScanMatchLocalizer:
         cov = floor if result.covariance is None else result.covariance + floor
         if result.covariance is None:
             cov = cov * 100.0  # no geometric constraint: a weak measurement
-        return 0.5 * (cov + cov.T)
+        sym: np.ndarray = 0.5 * (cov + cov.T)
+        return sym
 
     def _set_map_pose(self, pose: Pose2D, odom_at: Pose2D) -> None:
         self._map_from_odom = pose.compose(odom_at.inverse())
@@ -347,7 +351,8 @@ def _propagate(P: np.ndarray, theta: float, d_left: float, d_right: float, track
     k = ds / (2.0 * track)
     V = np.array([[0.5 * c + k * s, 0.5 * c - k * s], [0.5 * s - k * c, 0.5 * s + k * c], [-1.0 / track, 1.0 / track]])
     Qw = np.diag([noise * noise * abs(d_left) + 1e-12, noise * noise * abs(d_right) + 1e-12])
-    return G @ P @ G.T + V @ Qw @ V.T
+    cov: np.ndarray = G @ P @ G.T + V @ Qw @ V.T
+    return cov
 
 
 def _points(scan: Scan) -> np.ndarray:
@@ -361,7 +366,7 @@ def _clip01(x: float) -> float:
     return float(min(max(x, 0.0), 1.0))
 
 
-def make_pose_estimator(cfg, grid: Optional[GridMap] = None):
+def make_pose_estimator(cfg: Config, grid: Optional[GridMap] = None) -> PoseEstimator:
     """The PoseEstimator the config asks for: ``localization.method`` odometry or scan_match.
 
     ``cfg`` is the full :class:`agv_runtime.config.Config` (track width from ``drives``);

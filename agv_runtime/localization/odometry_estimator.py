@@ -6,7 +6,7 @@ Frames and units: map frame, metres, radians (REP-103). Implements
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Optional
 
 from agv_runtime.control.odometry import integrate_wheel_travel
 from agv_runtime.localization.interface import PoseEstimate, WheelOdometry
@@ -63,6 +63,6 @@ class OdometryEstimator:
             return None
         return PoseEstimate(self._pose, self._stamp, 1.0, self._v, self._omega)
 
-    def status_dict(self) -> dict:
+    def status_dict(self) -> dict[str, Any]:
         """Odometry has no state worth reporting beyond the pose."""
         return {}

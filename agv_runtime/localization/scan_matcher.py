@@ -155,7 +155,8 @@ class CorrelativeScanMatcher:
         base = row * stride + col  # [n_angles, n_points]
         offsets = cand[:, 2] * stride + cand[:, 1]
         idx = base[inverse.ravel()] + offsets[:, None]
-        return flat_table[idx].mean(axis=1, dtype=np.float64)
+        score: np.ndarray = flat_table[idx].mean(axis=1, dtype=np.float64)
+        return score
 
     def _refine(self, pts: np.ndarray, start: Pose2D, max_shift: float, max_turn: float) -> tuple[Pose2D, np.ndarray | None]:
         """Gauss-Newton on sum of squared signed distances of the inlier points.

@@ -7,15 +7,23 @@
 - :mod:`.prediction`: future centres and radii for the planner
 """
 
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
 from agv_runtime.perception.explain import MapExplainer, StaticExplainer
 from agv_runtime.perception.prediction import Prediction, predict
 from agv_runtime.perception.tracker import Track, Tracker, TrackerOutput, pose_at
+
+if TYPE_CHECKING:
+    from agv_runtime.config import Config
+    from agv_runtime.planning.grid_map import GridMap
 
 __all__ = ["MapExplainer", "StaticExplainer", "Prediction", "predict", "Track", "Tracker", "TrackerOutput",
            "pose_at", "make_tracker"]
 
 
-def make_tracker(cfg, grid) -> "Tracker | None":
+def make_tracker(cfg: Config, grid: GridMap) -> Tracker | None:
     """The runtime's tracker from a root Config (``perception.tracking``) and the map, or None
     when tracking is disabled. The map explains its obstacle cells (``planner.global.
     unknown_is_obstacle`` decides about unknown ones)."""

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from agv_runtime.config.sections.perception import TrackingConfig
 from agv_runtime.types import Pose2D, Scan
 
 _CENTRE_SHIFT = math.pi / 4.0
@@ -56,7 +57,8 @@ class Clusters:
 
 
 @njit(nogil=True, cache=True)
-def _occluded(idx, rng, scan_r, scan_valid, start, stop, jump_distance):  # pragma: no cover - compiled
+def _occluded(idx: np.ndarray, rng: np.ndarray, scan_r: np.ndarray, scan_valid: np.ndarray, start: int, stop: int,
+              jump_distance: float) -> bool:  # pragma: no cover - compiled
     """True when something nearer hides part of the cluster ``start:stop``: a return nearer by
     more than ``jump_distance`` on one of the two beams beside either end or on a skipped beam
     inside, or an end at the edge of the field of view."""
@@ -86,8 +88,11 @@ def _occluded(idx, rng, scan_r, scan_valid, start, stop, jump_distance):  # prag
 @njit("int64(int64[::1], float64[::1], float64[::1], float64[::1], float64[::1], boolean[::1], float64, float64, "
       "float64, int64, int64, float64, float64, float64, float64, float64[::1], float64[:, ::1], float64[::1], "
       "float64[::1], int64[::1], boolean[::1], int64[::1])", nogil=True, cache=True)
-def _segment(idx, px, py, rng, scan_r, scan_valid, inc, jump_distance, jump_ratio, max_gap, min_points, max_extent,
-             min_radius, max_radius, max_range, pose, out_xy, out_r, out_ext, out_n, out_occ, label):  # pragma: no cover
+def _segment(idx: np.ndarray, px: np.ndarray, py: np.ndarray, rng: np.ndarray, scan_r: np.ndarray,
+             scan_valid: np.ndarray, inc: float, jump_distance: float, jump_ratio: float, max_gap: int,
+             min_points: int, max_extent: float, min_radius: float, max_radius: float, max_range: float,
+             pose: np.ndarray, out_xy: np.ndarray, out_r: np.ndarray, out_ext: np.ndarray, out_n: np.ndarray,
+             out_occ: np.ndarray, label: np.ndarray) -> int:  # pragma: no cover
     m = idx.shape[0]
     k = 0
     start = 0
@@ -165,7 +170,9 @@ def _segment(idx, px, py, rng, scan_r, scan_valid, inc, jump_distance, jump_rati
 
 @njit("int64(float64[::1], boolean[::1], float64[::1], float64[::1], float64, float64, float64[::1], "
       "int64[::1], float64[::1], float64[::1], float64[::1], float64[:, ::1])", nogil=True, cache=True)
-def _candidates(ranges, valid, cos_a, sin_a, range_min, range_max, pose, beam, px, py, rng, mxy):  # pragma: no cover
+def _candidates(ranges: np.ndarray, valid: np.ndarray, cos_a: np.ndarray, sin_a: np.ndarray, range_min: float,
+                range_max: float, pose: np.ndarray, beam: np.ndarray, px: np.ndarray, py: np.ndarray,
+                rng: np.ndarray, mxy: np.ndarray) -> int:  # pragma: no cover
     m = 0
     for b in range(ranges.shape[0]):
         r = ranges[b]
@@ -182,7 +189,8 @@ def _candidates(ranges, valid, cos_a, sin_a, range_min, range_max, pose, beam, p
     return m
 
 
-def candidates(scan: Scan, cos_a: np.ndarray, sin_a: np.ndarray, max_range: float, pose: Pose2D):
+def candidates(scan: Scan, cos_a: np.ndarray, sin_a: np.ndarray, max_range: float,
+               pose: Pose2D) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The valid returns of ``scan`` within [range_min, ``max_range``] (m), in beam order:
     beam indices (M,), robot-frame end points ``px``, ``py`` (M,), ranges (M,) and map-frame
     end points (M, 2) with ``pose``; ``cos_a``, ``sin_a`` of the scan's beam angles."""
@@ -197,7 +205,7 @@ def candidates(scan: Scan, cos_a: np.ndarray, sin_a: np.ndarray, max_range: floa
 
 
 def cluster_returns(scan: Scan, idx: np.ndarray, px: np.ndarray, py: np.ndarray, rng: np.ndarray, pose: Pose2D,
-                    cfg) -> Clusters:
+                    cfg: TrackingConfig) -> Clusters:
     """Cluster the candidate returns of ``scan``: beam indices ``idx`` (M,) ascending, robot-frame
     end points ``px``, ``py`` (M,) and ranges ``rng`` (M,) (m); centres go to the map frame with
     ``pose``. Clusters whose centre lies beyond ``cfg.max_range`` are dropped (the candidates

@@ -55,7 +55,8 @@ class MapExplainer:
 
 
 @njit("boolean[::1](boolean[::1], int64, int64, float64, float64, float64, float64[:, ::1])", nogil=True, cache=True)
-def _lookup(near, nx, ny, ox, oy, inv_res, xy):  # pragma: no cover - compiled
+def _lookup(near: np.ndarray, nx: int, ny: int, ox: float, oy: float, inv_res: float,
+            xy: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     out = np.zeros(xy.shape[0], dtype=np.bool_)
     for q in range(xy.shape[0]):
         i = int(math.floor((xy[q, 0] - ox) * inv_res))

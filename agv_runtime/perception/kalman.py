@@ -18,7 +18,7 @@ P = 5  # first column of the covariance
 
 
 @njit(nogil=True, cache=True, inline="always")
-def predict_row(row, dt, q):  # pragma: no cover - compiled
+def predict_row(row: np.ndarray, dt: float, q: float) -> None:  # pragma: no cover - compiled
     """Advance one state row by ``dt`` (s, > 0)."""
     row[X] += dt * row[X + 2]
     row[X + 1] += dt * row[X + 3]
@@ -42,7 +42,7 @@ def predict_row(row, dt, q):  # pragma: no cover - compiled
 
 
 @njit(nogil=True, cache=True, inline="always")
-def innovation_row(row, sigma):  # pragma: no cover - compiled
+def innovation_row(row: np.ndarray, sigma: float) -> tuple[float, float, float, float]:  # pragma: no cover - compiled
     """(s_xx, s_xy, s_yy) of S = H P H' + R, and its determinant."""
     sxx = row[P + 0] + sigma * sigma
     sxy = row[P + 1]
@@ -51,7 +51,7 @@ def innovation_row(row, sigma):  # pragma: no cover - compiled
 
 
 @njit(nogil=True, cache=True, inline="always")
-def update_row(row, zx, zy, sigma):  # pragma: no cover - compiled
+def update_row(row: np.ndarray, zx: float, zy: float, sigma: float) -> None:  # pragma: no cover - compiled
     """Fuse one centre measurement (zx, zy) (m) with noise ``sigma`` (m)."""
     sxx, sxy, syy, det = innovation_row(row, sigma)
     ixx = syy / det

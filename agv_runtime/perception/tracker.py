@@ -28,16 +28,20 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 import numpy as np
 from numba import njit
 from scipy.optimize import linear_sum_assignment
 
+from agv_runtime.config.sections.perception import TrackingConfig
 from agv_runtime.perception.clustering import Clusters, candidates, cluster_returns
 from agv_runtime.perception.explain import StaticExplainer, explained
 from agv_runtime.perception.kalman import P, X, innovation_row, predict_row, update_row
 from agv_runtime.types import Pose2D, Scan
+
+if TYPE_CHECKING:  # prediction imports this module
+    from agv_runtime.perception.prediction import Prediction
 
 # Columns of the state table, one row per live track (column 0 the id, X..X+3 the state
 # x, y, vx, vy and P..P+15 its covariance, see agv_runtime.perception.kalman).
@@ -127,7 +131,7 @@ def pose_at(pose: Pose2D, v: float, omega: float, dt: float) -> Pose2D:
 
 # ----------------------------------------------------------------------------- kernels
 @njit(nogil=True, cache=True, inline="always")
-def _sigma(sigma, occluded, cluster_radius, track_radius):  # pragma: no cover - compiled
+def _sigma(sigma: float, occluded: bool, cluster_radius: float, track_radius: float) -> float:  # pragma: no cover - compiled
     """Measurement noise (m) of a cluster centre for a track: a partly hidden cluster's centre
     may be off by up to the obstacle's radius."""
     if occluded:
@@ -137,7 +141,8 @@ def _sigma(sigma, occluded, cluster_radius, track_radius):  # pragma: no cover -
 
 
 @njit(nogil=True, cache=True, inline="always")
-def _seen_through(row, x0, y0, cth, sth, scan_r, scan_valid, angle_min, inc, max_range):  # pragma: no cover
+def _seen_through(row: np.ndarray, x0: float, y0: float, cth: float, sth: float, scan_r: np.ndarray,
+                  scan_valid: np.ndarray, angle_min: float, inc: float, max_range: float) -> bool:  # pragma: no cover
     """True when every beam across the middle half of the track's disk returns from beyond its
     centre: the LiDAR sees the floor where the track should be, so nothing is there (a track
     beside or behind something nearer is not seen through)."""
@@ -168,7 +173,8 @@ def _seen_through(row, x0, y0, cth, sth, scan_r, scan_valid, angle_min, inc, max
 # so the first tick never compiles.
 @njit("int64(float64[:, ::1], int64, float64, float64, float64[:, ::1], float64[::1], boolean[::1], float64, "
       "float64, float64, float64[:, ::1])", nogil=True, cache=True)
-def _predict_gate(st, n, dt, q, cxy, crad, cocc, sigma, gate_chi2, gate_d2, cost):  # pragma: no cover - compiled
+def _predict_gate(st: np.ndarray, n: int, dt: float, q: float, cxy: np.ndarray, crad: np.ndarray, cocc: np.ndarray,
+                  sigma: float, gate_chi2: float, gate_d2: float, cost: np.ndarray) -> int:  # pragma: no cover - compiled
     """Predict the n live rows by ``dt`` and fill ``cost`` (n, K): the negative log-likelihood
     d^2 + ln det S of each cluster for each track, _NO_MATCH outside the gates. Returns the
     number of pairs inside."""
@@ -194,8 +200,10 @@ def _predict_gate(st, n, dt, q, cxy, crad, cocc, sigma, gate_chi2, gate_d2, cost
 @njit("UniTuple(int64, 2)(float64[:, ::1], int64, int64[::1], int64[::1], float64[:, ::1], float64[::1], "
       "boolean[::1], float64, float64, float64[::1], float64[::1], boolean[::1], float64, float64, float64[::1], "
       "int64[::1], int64, int64[::1], int64[::1], int32[::1])", nogil=True, cache=True)
-def _commit(st, n, rows, cols, cxy, crad, cocc, sigma, t, prm, scan_r, scan_valid, angle_min, inc, pose,
-            track_of, next_id, beam, label, beam_track):  # pragma: no cover - compiled
+def _commit(st: np.ndarray, n: int, rows: np.ndarray, cols: np.ndarray, cxy: np.ndarray, crad: np.ndarray,
+            cocc: np.ndarray, sigma: float, t: float, prm: np.ndarray, scan_r: np.ndarray, scan_valid: np.ndarray,
+            angle_min: float, inc: float, pose: np.ndarray, track_of: np.ndarray, next_id: int, beam: np.ndarray,
+            label: np.ndarray, beam_track: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
     """Apply the assignment (rows[i] <- cols[i]), count misses, delete, give birth to tracks
     for the unassigned clusters, update the moving flags. ``track_of`` (K,) receives each
     cluster's row (-1: none), ``beam_track`` (n_beams,) the track id of each beam (-1: none)
@@ -329,7 +337,7 @@ class Tracker:
     :class:`~agv_runtime.config.sections.perception.TrackingConfig`; ``explainers`` are asked,
     in order, which returns static structure explains."""
 
-    def __init__(self, cfg, explainers: Sequence[StaticExplainer] = ()):
+    def __init__(self, cfg: TrackingConfig, explainers: Sequence[StaticExplainer] = ()):
         self.cfg = cfg
         self.explainers = tuple(explainers)
         self._prm = np.zeros(12)
@@ -339,7 +347,7 @@ class Tracker:
             cfg.moving_time, cfg.moving_distance, cfg.still_speed, cfg.still_time, cfg.radius_smoothing,
             cfg.max_range, cfg.init_speed_std)
         self._st = np.zeros((int(cfg.max_tracks), NCOL))
-        self._trig_key: Optional[tuple] = None
+        self._trig_key: Optional[tuple[int, float, float]] = None
         self._next_id = 1
         self.reset()
 
@@ -436,7 +444,7 @@ class Tracker:
                              clusters_radius=cl.radius, candidates=int(candidates))
 
     # ------------------------------------------------------------------ prediction
-    def predict(self, tracks: Sequence[Track], t0: Optional[float] = None):
+    def predict(self, tracks: Sequence[Track], t0: Optional[float] = None) -> Prediction:
         """:func:`agv_runtime.perception.prediction.predict` with this tracker's
         ``predict_horizon``, ``predict_dt`` and ``predict_sigma``."""
         from agv_runtime.perception.prediction import predict

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import heapq
 import threading
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,7 +47,7 @@ class SearchResult:
 
     @property
     def found(self) -> bool:
-        return self.path.shape[0] > 0
+        return bool(self.path.shape[0] > 0)
 
 
 # --------------------------------------------------------------------------- compiled core
@@ -82,8 +83,10 @@ _S_HSIZE, _S_OSIZE, _S_PUSED, _S_PFREE, _S_CUR, _S_PENDING, _S_EXPANDED, _S_FOUN
       "float64[::1], int8[::1], uint8[::1], float64[::1], float64[::1], int64[::1], "
       "float64[::1], float64[::1], int64[::1], int64[::1], int64[::1], "
       "float64[::1], float64[::1], int64[::1], int64[::1])", nogil=True, cache=True)
-def _search(flat, nx, ny, si, sj, gi, gj, mode, invw, nslots,
-            g, came, closed, hf, hg, hn, pf, pg, pn, pnext, head, of, og, on, st):
+def _search(flat: np.ndarray, nx: int, ny: int, si: int, sj: int, gi: int, gj: int, mode: int, invw: float,
+            nslots: int, g: np.ndarray, came: np.ndarray, closed: np.ndarray, hf: np.ndarray, hg: np.ndarray,
+            hn: np.ndarray, pf: np.ndarray, pg: np.ndarray, pn: np.ndarray, pnext: np.ndarray, head: np.ndarray,
+            of: np.ndarray, og: np.ndarray, on: np.ndarray, st: np.ndarray) -> int:
     """Resumable A* over ``flat`` (risk, row-major [ny, nx]); returns _DONE or _GROW (see above)."""
     hcap = hf.shape[0]
     pcap = pf.shape[0]
@@ -127,7 +130,7 @@ def _search(flat, nx, ny, si, sj, gi, gj, mode, invw, nslots,
                 if k == cur + nslots:
                     if osize == 0:
                         break  # open list empty: unreachable
-                    k = np.int64(of[0] * invw)
+                    k = int(of[0] * invw)  # truncates like np.int64() (k is int64 in the kernel)
                 cur = k
                 pending = 1
             # Overflow entries now within the ring go to their slots.
@@ -359,7 +362,7 @@ def _search(flat, nx, ny, si, sj, gi, gj, mode, invw, nslots,
 
 @njit("Tuple((int64[:, ::1], float64))(float64[::1], int8[::1], int64, int64, int64, int64, int64)",
       nogil=True, cache=True)
-def _trace_path(g, came, nx, si, sj, gi, gj):
+def _trace_path(g: np.ndarray, came: np.ndarray, nx: int, si: int, sj: int, gi: int, gj: int) -> tuple[np.ndarray, float]:
     """Walk ``came`` back from the goal; returns the path (i, j) start first and G of the goal."""
     start = sj * nx + si
     goal = gj * nx + gi
@@ -398,14 +401,14 @@ def _trace_path(g, came, nx, si, sj, gi, gj):
 
 
 @njit("float64[::1](float64[::1], int64, int64)", nogil=True, cache=True)
-def _grown_f8(a, used, cap):
+def _grown_f8(a: np.ndarray, used: int, cap: int) -> np.ndarray:
     out = np.empty(cap, dtype=np.float64)
     out[:used] = a[:used]
     return out
 
 
 @njit("int64[::1](int64[::1], int64, int64)", nogil=True, cache=True)
-def _grown_i8(a, used, cap):
+def _grown_i8(a: np.ndarray, used: int, cap: int) -> np.ndarray:
     out = np.empty(cap, dtype=np.int64)
     out[:used] = a[:used]
     return out
@@ -495,7 +498,9 @@ def release_workspaces() -> None:
     _pool.clear()
 
 
-def astar_core(risk, si, sj, gi, gj, mode, *, workspace=None, search=None):
+def astar_core(risk: np.ndarray, si: int, sj: int, gi: int, gj: int, mode: int, *,
+               workspace: _Workspace | None = None,
+               search: Callable[..., int] | None = None) -> tuple[np.ndarray, float, int]:
     """A* on ``risk`` float64 [ny, nx] C-contiguous (inf = never entered); returns
     (path, cost, expanded).
 

@@ -13,11 +13,13 @@ control loop keeps its period while a plan runs.
 from __future__ import annotations
 
 import time
+from collections.abc import Iterable
 from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
 
+from agv_runtime.config.sections.planner_global import GlobalPlannerConfig
 from agv_runtime.planning.astar import MODES, astar
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.keypoints import extract_key_points, thin_key_points
@@ -75,7 +77,8 @@ class GlobalPlan:
     @property
     def key_point_cells(self) -> np.ndarray:
         """int64 [K, 2] of (i, j)."""
-        return self.path_cells[self.key_point_indices]
+        cells: np.ndarray = self.path_cells[self.key_point_indices]
+        return cells
 
 
 class GlobalPlanner:
@@ -84,7 +87,7 @@ class GlobalPlanner:
     The risk map is built (or taken from the per-map cache) at construction.
     """
 
-    def __init__(self, grid: GridMap, robot_radius: float, cfg_global, thin_keys: bool = False):
+    def __init__(self, grid: GridMap, robot_radius: float, cfg_global: GlobalPlannerConfig, thin_keys: bool = False):
         if abs(float(grid.origin_yaw)) > 1e-12:
             raise PlanningError(f"map {grid.name!r}: origin yaw {grid.origin_yaw} is not supported (only 0)")
         if cfg_global.risk_mode not in MODES:
@@ -111,7 +114,7 @@ class GlobalPlanner:
             return self.risk_map
         return build_risk_map(self.grid, self.robot_radius, self.cfg, extra_obstacle_cells=cells)
 
-    def plan(self, start_xy, goal_xy, extra_obstacles_xy: Optional[np.ndarray] = None,
+    def plan(self, start_xy: Iterable[float], goal_xy: Iterable[float], extra_obstacles_xy: Optional[np.ndarray] = None,
              start_tolerance: float = 0.0) -> GlobalPlan:
         """Plan from ``start_xy`` to ``goal_xy`` (metres, map frame).
 
@@ -185,7 +188,7 @@ def _nearest_free(cspace: np.ndarray, i: int, j: int, radius_cells: float) -> tu
     return int(ii[m]), int(jj[m])
 
 
-def _xy(value, what: str) -> tuple[float, float]:
+def _xy(value: Iterable[float], what: str) -> tuple[float, float]:
     try:
         x, y = (float(v) for v in value)
     except (TypeError, ValueError):

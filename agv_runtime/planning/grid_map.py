@@ -10,8 +10,10 @@ in most of ROS, only zero yaw is supported by the planners.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any, overload
 
 import numpy as np
+import numpy.typing as npt
 
 FREE = 0
 OCCUPIED = 100
@@ -52,22 +54,37 @@ class GridMap:
             mask |= occ < 0
         return mask
 
-    def world_to_cell(self, x, y):
+    @overload
+    def world_to_cell(self, x: float, y: float) -> tuple[np.int64, np.int64]: ...
+    @overload
+    def world_to_cell(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]: ...
+    def world_to_cell(self, x: npt.ArrayLike, y: npt.ArrayLike) -> tuple[Any, Any]:
         """Metres (map frame) -> integer cell indices (i, j); may be out of bounds."""
         i = np.floor((np.asarray(x, dtype=float) - self.origin_x) / self.resolution).astype(np.int64)
         j = np.floor((np.asarray(y, dtype=float) - self.origin_y) / self.resolution).astype(np.int64)
         return i, j
 
-    def cell_to_world(self, i, j):
+    @overload
+    def cell_to_world(self, i: float, j: float) -> tuple[np.float64, np.float64]: ...
+    @overload
+    def cell_to_world(
+        self, i: npt.ArrayLike, j: npt.ArrayLike
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
+    def cell_to_world(self, i: npt.ArrayLike, j: npt.ArrayLike) -> tuple[Any, Any]:
         """Cell indices -> centre of the cell in metres (map frame)."""
         x = self.origin_x + (np.asarray(i, dtype=float) + 0.5) * self.resolution
         y = self.origin_y + (np.asarray(j, dtype=float) + 0.5) * self.resolution
         return x, y
 
-    def in_bounds(self, i, j):
-        i = np.asarray(i)
-        j = np.asarray(j)
-        return (i >= 0) & (i < self.width) & (j >= 0) & (j < self.height)
+    @overload
+    def in_bounds(self, i: float, j: float) -> np.bool_: ...
+    @overload
+    def in_bounds(self, i: npt.ArrayLike, j: npt.ArrayLike) -> npt.NDArray[np.bool_]: ...
+    def in_bounds(self, i: npt.ArrayLike, j: npt.ArrayLike) -> Any:
+        """bool, shaped like the indices: (i, j) lies on the grid."""
+        ci = np.asarray(i)
+        cj = np.asarray(j)
+        return (ci >= 0) & (ci < self.width) & (cj >= 0) & (cj < self.height)
 
     @property
     def extent(self) -> tuple[float, float, float, float]:

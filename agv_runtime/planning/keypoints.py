@@ -22,7 +22,7 @@ from numba import njit
 
 
 @njit("int64[:, ::1](int64, int64, int64, int64)", nogil=True, cache=True)
-def segment_cells(ox, oy, nx_, ny_):
+def segment_cells(ox: int, oy: int, nx_: int, ny_: int) -> np.ndarray:
     """Cells (x_i, y_i), i = 1..s, of eq. 5-7 between O = (ox, oy) and N = (nx_, ny_), ends excluded.
 
     Returns int64 [s, 2]; s = max(|dx|, |dy|) - 1 (0 rows for neighbours or O == N).
@@ -52,7 +52,7 @@ def segment_cells(ox, oy, nx_, ny_):
 
 
 @njit("boolean(float64[:, ::1], int64, int64, int64, int64, float64)", nogil=True, cache=True)
-def segment_is_safe(risk, ox, oy, nx_, ny_, eps):
+def segment_is_safe(risk: np.ndarray, ox: int, oy: int, nx_: int, ny_: int, eps: float) -> bool:
     """True iff every eq. 5-7 cell strictly between O and N has R < eps (cells in the map)."""
     cells = segment_cells(ox, oy, nx_, ny_)
     ny, nx = risk.shape
@@ -67,7 +67,7 @@ def segment_is_safe(risk, ox, oy, nx_, ny_, eps):
 
 
 @njit("int64[::1](int64[:, ::1], float64[:, ::1], float64)", nogil=True, cache=True)
-def _extract(path, risk, eps):
+def _extract(path: np.ndarray, risk: np.ndarray, eps: float) -> np.ndarray:
     n = path.shape[0]
     keys = np.empty(max(n, 1), dtype=np.int64)
     if n == 0:
@@ -108,7 +108,7 @@ def extract_key_points(path_cells: np.ndarray, risk: np.ndarray, eps: float) -> 
 
 
 @njit("int64[::1](int64[:, ::1], int64[::1], float64[:, ::1], float64)", nogil=True, cache=True)
-def _thin(path, keys, risk, min_cells_sq):
+def _thin(path: np.ndarray, keys: np.ndarray, risk: np.ndarray, min_cells_sq: float) -> np.ndarray:
     n = keys.shape[0]
     out = np.empty(n, dtype=np.int64)
     if n == 0:

@@ -34,7 +34,7 @@ MAX_CELLS = 1 << 18
 
 
 @njit(nogil=True, cache=True)
-def _list_add(slot, cells, count, idx):
+def _list_add(slot: np.ndarray, cells: np.ndarray, count: int, idx: int) -> int:
     """Append linear cell ``idx`` to the occupied list (no-op when full); returns the new count."""
     if count < cells.shape[0]:
         slot[idx] = count
@@ -44,7 +44,7 @@ def _list_add(slot, cells, count, idx):
 
 
 @njit(nogil=True, cache=True)
-def _list_remove(slot, cells, count, idx):
+def _list_remove(slot: np.ndarray, cells: np.ndarray, count: int, idx: int) -> int:
     """Swap-remove linear cell ``idx`` from the occupied list; returns the new count."""
     k = slot[idx]
     if k < 0:
@@ -57,8 +57,9 @@ def _list_remove(slot, cells, count, idx):
 
 
 @njit(nogil=True, cache=True)
-def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss, cap, occupied, slot, cells,
-           count):
+def _trace(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, angles: np.ndarray, ranges: np.ndarray,
+           clear_to: np.ndarray, mark: np.ndarray, hit: int, miss: int, cap: int, occupied: int, slot: np.ndarray,
+           cells: np.ndarray, count: int) -> tuple[int, int]:
     """Clear along every ray up to ``clear_to[k]`` (cells, map grid units from the map origin),
     then add ``hit`` at the end cell of every beam with ``mark[k]``, keeping the list of occupied
     cells (``cells[:count]``, linear indices; ``slot`` per cell: its place in the list or -1) up
@@ -95,7 +96,7 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
                 if e > 0:
                     ne = e - miss
                     if ne < 0:
-                        ne = 0
+                        ne = np.int64(0)
                     if e >= occupied and ne < occupied:
                         changed += 1
                         count = _list_remove(slot, cells, count, j * nx + i)
@@ -122,7 +123,7 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
         e = np.int64(evidence[j, i])
         ne = e + hit
         if ne > cap:
-            ne = cap
+            ne = np.int64(cap)
         if e < occupied and ne >= occupied:
             if count >= cells.shape[0]:
                 continue  # the list is full: the cell stays below the threshold
@@ -133,7 +134,8 @@ def _trace(evidence, map_near, ox, oy, angles, ranges, clear_to, mark, hit, miss
 
 
 @njit(nogil=True, cache=True)
-def _clear_box(evidence, occupied, slot, cells, count, i0, i1, j0, j1, ox, oy, res, x, y, r2):
+def _clear_box(evidence: np.ndarray, occupied: np.int8, slot: np.ndarray, cells: np.ndarray, count: int, i0: int, i1: int,
+               j0: int, j1: int, ox: float, oy: float, res: float, x: float, y: float, r2: float) -> tuple[int, int]:
     """Zero every cell of the box whose centre is within sqrt(r2) of (x, y); returns (count,
     occupied cells removed)."""
     nx = evidence.shape[1]
@@ -204,10 +206,10 @@ class ObstacleMemory:
         """Forget every cell whose centre is within ``radius`` (m) of (x, y); returns how many
         occupied cells that removed (used for the cells a person stood on before being tracked)."""
         g = self.grid
-        i0, j0 = g.world_to_cell(x - radius, y - radius)
-        i1, j1 = g.world_to_cell(x + radius, y + radius)
-        i0, j0 = max(int(i0), 0), max(int(j0), 0)
-        i1, j1 = min(int(i1), g.width - 1), min(int(j1), g.height - 1)
+        lo_i, lo_j = g.world_to_cell(x - radius, y - radius)
+        hi_i, hi_j = g.world_to_cell(x + radius, y + radius)
+        i0, j0 = max(int(lo_i), 0), max(int(lo_j), 0)
+        i1, j1 = min(int(hi_i), g.width - 1), min(int(hi_j), g.height - 1)
         if i1 < i0 or j1 < j0:
             return 0
         self._count, removed = _clear_box(self.evidence, np.int8(self.cfg.occupied), self._slot, self._cells,

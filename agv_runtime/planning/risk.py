@@ -26,8 +26,10 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+import numpy.typing as npt
 from numba import njit
 
+from agv_runtime.config.sections.planner_global import GlobalPlannerConfig
 from agv_runtime.planning.grid_map import GridMap
 
 _INF = np.inf
@@ -53,7 +55,8 @@ class RiskMap:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.risk.shape  # type: ignore[return-value]
+        ny, nx = self.risk.shape
+        return ny, nx
 
 
 # --------------------------------------------------------------------------- compiled core
@@ -160,8 +163,9 @@ def _obstacles(occupancy: np.ndarray, occupied_thresh: int, unknown_is_obstacle:
 
 @njit("Tuple((boolean[:, ::1], float64[:, ::1], float32[:, ::1]))(int8[:, ::1], int64, boolean, "
       "int64[::1], int64[::1], float64, float64, float64)", nogil=True, cache=True)
-def _risk_core(occupancy, occupied_thresh, unknown_is_obstacle, extra_i, extra_j,
-               radius_sq_cells, alpha, cutoff_sq_cells):
+def _risk_core(occupancy: np.ndarray, occupied_thresh: int, unknown_is_obstacle: bool, extra_i: np.ndarray,
+               extra_j: np.ndarray, radius_sq_cells: float, alpha: float,
+               cutoff_sq_cells: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Obstacles -> C-space -> risk, in one GIL-free call. ``cutoff_sq_cells < 0`` = no cutoff."""
     obs = _obstacles(occupancy, occupied_thresh, unknown_is_obstacle, extra_i, extra_j)
     d2 = edt_squared(obs)
@@ -196,7 +200,8 @@ def _radius_sq_cells(robot_radius: float, resolution: float) -> float:
     return rc * rc * (1.0 + 1e-9) + 1e-9
 
 
-def build_risk_map(grid: GridMap, robot_radius: float, cfg_global, extra_obstacle_cells=None,
+def build_risk_map(grid: GridMap, robot_radius: float, cfg_global: GlobalPlannerConfig,
+                   extra_obstacle_cells: npt.ArrayLike | None = None,
                    use_cache: bool = True) -> RiskMap:
     """C-space and risk of ``grid`` for a robot of ``robot_radius`` metres (paper §1.2-1.3).
 
@@ -210,17 +215,18 @@ def build_risk_map(grid: GridMap, robot_radius: float, cfg_global, extra_obstacl
     cutoff = cfg_global.risk_cutoff
     unknown = bool(cfg_global.unknown_is_obstacle)
     key = (float(robot_radius), alpha, None if cutoff is None else float(cutoff), unknown)
-    cacheable = use_cache and (extra_obstacle_cells is None or len(extra_obstacle_cells) == 0)
+    extra = None if extra_obstacle_cells is None else np.asarray(extra_obstacle_cells, dtype=np.int64)
+    cacheable = use_cache and (extra is None or extra.size == 0)
     if cacheable:
         with _cache_lock:
             per_map = _cache.get(grid)
             if per_map is not None and key in per_map:
                 return per_map[key]
-    if extra_obstacle_cells is None or len(extra_obstacle_cells) == 0:
+    if extra is None or extra.size == 0:
         ei = np.zeros(0, dtype=np.int64)
         ej = np.zeros(0, dtype=np.int64)
     else:
-        cells = np.asarray(extra_obstacle_cells, dtype=np.int64).reshape(-1, 2)
+        cells = extra.reshape(-1, 2)
         ei = np.ascontiguousarray(cells[:, 0])
         ej = np.ascontiguousarray(cells[:, 1])
     res = float(grid.resolution)
@@ -244,5 +250,6 @@ def clear_cache() -> None:
         _cache.clear()
 
 
-_cache: weakref.WeakKeyDictionary[GridMap, dict] = weakref.WeakKeyDictionary()
+_cache: weakref.WeakKeyDictionary[GridMap, dict[tuple[float, float, float | None, bool], RiskMap]] = (
+    weakref.WeakKeyDictionary())
 _cache_lock = threading.Lock()

@@ -43,7 +43,8 @@ def visible(points_xy: np.ndarray, x: float, y: float, theta: float, dw: np.ndar
     n = dw.size
     in_fov = (pos >= -0.5) & (pos <= n - 0.5)
     k = np.clip(np.rint(pos), 0, n - 1).astype(np.int64)
-    return in_fov & (dist < dw[k])
+    inside: np.ndarray = in_fov & (dist < dw[k])
+    return inside
 
 
 def switch_subgoal(

@@ -54,7 +54,8 @@ def effective_ranges(ranges: np.ndarray, valid: np.ndarray, range_min: float, ra
 
 def clip_to_window(ranges: np.ndarray, r_win: float) -> np.ndarray:
     """§3.2 step 1: ``dw_i = min(d_i, r_win)``."""
-    return np.minimum(ranges, r_win)
+    clipped: np.ndarray = np.minimum(ranges, r_win)
+    return clipped
 
 
 def widen_obstacles(dw: np.ndarray, r_win: float, r_rob: float, angle_increment: float) -> np.ndarray:

@@ -16,8 +16,9 @@ seconds on the shell's clock (monotonic live, simulated time in the simulator).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Optional, Protocol, Union
+from typing import Any, Optional, Protocol, Union
 
 import numpy as np
 
@@ -169,7 +170,7 @@ class TickOutput:
     mode: str = "idle"
     goal: Optional[tuple[float, float]] = None
     events: tuple[str, ...] = ()
-    localization: dict = field(default_factory=dict)
+    localization: dict[str, Any] = field(default_factory=dict)
     # The accepted goal command being driven to (the object given in TickInputs.commands), and
     # whether a Pause holds the wheels.
     goal_request: Optional[GoalRequest] = None
@@ -341,16 +342,16 @@ class RuntimeCore:
                 self.measured = odometry_velocity(self._odom_prev, inp.odometry, self.cfg.drives.track_width,
                                                   self.measured)
                 self._odom_prev = inp.odometry
-        new_scan = inp.scan is not None and inp.scan_seq != self._last_scan_seq
-        if new_scan and self._reset_pending is None:
-            self.estimator.update_scan(inp.scan)
-        if new_scan:
+        new_scan = inp.scan if inp.scan is not None and inp.scan_seq != self._last_scan_seq else None
+        if new_scan is not None and self._reset_pending is None:
+            self.estimator.update_scan(new_scan)
+        if new_scan is not None:
             self._last_scan_seq = inp.scan_seq
         estimate = self.estimator.estimate() if self._reset_pending is None else None
-        if new_scan and estimate is not None and self.tracker is not None:
+        if new_scan is not None and estimate is not None and self.tracker is not None:
             # Tracking runs on each new scan, with the pose carried back to the scan's instant.
-            at_scan = pose_at(estimate.pose, estimate.v, estimate.omega, inp.scan.stamp - estimate.stamp)
-            tracked = self.tracker.update(inp.scan, at_scan, inp.scan.stamp)
+            at_scan = pose_at(estimate.pose, estimate.v, estimate.omega, new_scan.stamp - estimate.stamp)
+            tracked = self.tracker.update(new_scan, at_scan, new_scan.stamp)
             self._tracks = tracked.tracks
             self._moving_beams = tracked.beam_mask(moving_only=True)
         perception = self._perception(now)
@@ -446,7 +447,8 @@ class RuntimeCore:
         )
 
     # ------------------------------------------------------------------ helpers
-    def _new_job(self, start_xy, goal_xy, obstacles_xy, reason: str, start_tolerance: float = 0.0) -> PlanJob:
+    def _new_job(self, start_xy: Sequence[float], goal_xy: Sequence[float], obstacles_xy: Optional[np.ndarray],
+                 reason: str, start_tolerance: float = 0.0) -> PlanJob:
         self._next_job += 1
         job = PlanJob(self._next_job, (float(start_xy[0]), float(start_xy[1])),
                       (float(goal_xy[0]), float(goal_xy[1])), obstacles_xy, reason, start_tolerance)

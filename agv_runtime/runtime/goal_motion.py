@@ -23,9 +23,12 @@ Frames and units: map frame pose (m, rad, REP-103), body-frame command (m/s, rad
 from __future__ import annotations
 
 import math
-from typing import Optional
+from typing import TYPE_CHECKING, Optional
 
 from agv_runtime.types import STOP, Pose2D, VelocityCommand
+
+if TYPE_CHECKING:  # the core imports this module
+    from agv_runtime.runtime.core import GoalRequest
 
 APPROACH_SPEED = 0.1  # m/s: top speed of the final approach inside the planner's tolerance
 APPROACH_GAIN = 0.8  # 1/s: approach speed per metre left
@@ -65,14 +68,14 @@ class GoalMotion:
         self.omega_max = float(omega_max)
         self.dv = float(acc_max) * float(period)
         self.dw = float(alpha_max) * float(period)
-        self.goal = None  # the active GoalRequest (or None)
+        self.goal: Optional[GoalRequest] = None  # the active goal
         self.phase = TRACK
         self.paused = False
         self._ramping = False
         self._last = STOP  # the last command that went to the wheels
 
     # ------------------------------------------------------------------ commands
-    def set_goal(self, goal) -> None:
+    def set_goal(self, goal: Optional[GoalRequest]) -> None:
         """A new goal (a :class:`~agv_runtime.runtime.core.GoalRequest`) or None (cancelled)."""
         self.goal = goal
         self.phase = TRACK
@@ -110,7 +113,7 @@ class GoalMotion:
         self._last = command
 
     # ------------------------------------------------------------------ internals
-    def _cap(self, cmd: VelocityCommand, g) -> VelocityCommand:
+    def _cap(self, cmd: VelocityCommand, g: GoalRequest) -> VelocityCommand:
         v, w = cmd.v, cmd.omega
         if g.max_speed is not None:
             cap = max(float(g.max_speed), abs(self._last.v) - self.dv)
@@ -122,7 +125,7 @@ class GoalMotion:
             return cmd
         return VelocityCommand(float(v), float(w))
 
-    def _finish(self, g, pose: Pose2D) -> tuple[VelocityCommand, bool]:
+    def _finish(self, g: GoalRequest, pose: Pose2D) -> tuple[VelocityCommand, bool]:
         if self.phase == DONE:
             return STOP, True
         if self.phase == TRACK:

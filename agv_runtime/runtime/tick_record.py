@@ -199,7 +199,7 @@ def _f(v: float) -> Optional[float]:
     return v if math.isfinite(v) else None
 
 
-def encode_command(cmd: CoreCommand) -> dict:
+def encode_command(cmd: CoreCommand) -> dict[str, Any]:
     if isinstance(cmd, GoalRequest):
         body = {"type": "goal", "x": float(cmd.x), "y": float(cmd.y), "source": str(cmd.source)}
         for name in GOAL_OPTIONS:  # written only when set, so plain goals read as before
@@ -223,7 +223,7 @@ def encode_command(cmd: CoreCommand) -> dict:
     raise TickRecordError(f"unknown core command {type(cmd).__name__}")
 
 
-def encode(rec: TickRecord) -> dict:
+def encode(rec: TickRecord) -> dict[str, Any]:
     """JSON-ready body (without ``timestamp``, which the recorder adds)."""
     r = rec.result
     body: dict[str, Any] = {
@@ -262,7 +262,7 @@ def encode(rec: TickRecord) -> dict:
 
 
 # ----------------------------------------------------------------------------- decode
-def _get(d: Mapping, key: str, where: str, kind: type | tuple) -> Any:
+def _get(d: Mapping[str, Any], key: str, where: str, kind: type | tuple[type, ...]) -> Any:
     if not isinstance(d, Mapping) or key not in d:
         raise TickRecordError(f"/runtime/tick: missing field {where}{key}")
     v = d[key]
@@ -279,7 +279,7 @@ def _get(d: Mapping, key: str, where: str, kind: type | tuple) -> Any:
     return v
 
 
-def decode_command(d: Mapping) -> CoreCommand:
+def decode_command(d: Mapping[str, Any]) -> CoreCommand:
     kind = _get(d, "type", "commands[].", str)
     w = f"commands[{kind}]."
     if kind == "goal":
@@ -307,7 +307,7 @@ def _xy(v: Any, where: str) -> tuple[float, float]:
     return (math.nan if v[0] is None else float(v[0]), math.nan if v[1] is None else float(v[1]))
 
 
-def decode(body: Mapping) -> TickRecord:
+def decode(body: Mapping[str, Any]) -> TickRecord:
     """A :class:`TickRecord` from a decoded JSON body; :class:`TickRecordError` names the field."""
     version = _get(body, "version", "", int)
     if version != VERSION:

@@ -25,6 +25,7 @@ The order file (YAML)::
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 import time
@@ -34,7 +35,11 @@ from typing import Any
 
 from agv_runtime.cli import CliError
 from agv_runtime.fleet.vda5050.builders import Identity
-from agv_runtime.fleet.vda5050.master import MasterClient, NodeSpec, errors_of
+from agv_runtime.fleet.vda5050.master import MasterClient, NodeSpec, VehicleSeen, errors_of
+
+
+def _more_states_than(n: int, seen: VehicleSeen) -> bool:
+    return len(seen.states) > n
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -199,7 +204,7 @@ def _send_order(args) -> int:
         last_key = None
         seen = 0
         while time.monotonic() < end:
-            master.wait_for(lambda s, seen=seen: len(s.states) > seen, min(1.0, max(0.0, end - time.monotonic())))
+            master.wait_for(functools.partial(_more_states_than, seen), min(1.0, max(0.0, end - time.monotonic())))
             states = list(master.seen.states)
             for s in states[seen:]:
                 key = _transition_key(s)
