@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from agv_runtime.config import Config
 from agv_runtime.types import STOP, Scan, VelocityCommand
 
 
@@ -48,7 +49,7 @@ class DwaPlanner:
         self._t = params.dt * np.arange(1, k + 1, dtype=np.float64)  # (K,)
 
     @classmethod
-    def from_config(cls, cfg, params: DwaParams = DwaParams()) -> DwaPlanner:
+    def from_config(cls, cfg: Config, params: DwaParams = DwaParams()) -> DwaPlanner:
         r = cfg.robot
         return cls(r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period, params)
 
@@ -81,7 +82,7 @@ class DwaPlanner:
             tree = cKDTree(pts)
             d, _ = tree.query(np.stack([x.ravel(), y.ravel()], axis=1), k=1,
                               distance_upper_bound=p.clearance_cap + self.radius)
-            clear = np.minimum(d.reshape(x.shape).min(axis=1) - self.radius, p.clearance_cap)
+            clear = np.minimum(np.asarray(d).reshape(x.shape).min(axis=1) - self.radius, p.clearance_cap)
         else:
             clear = np.full(v.shape, p.clearance_cap)
         ok = (clear > 0.0) & (v <= np.sqrt(2.0 * self.acc_max * np.maximum(clear, 0.0)))

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from typing import Any, Optional
 
@@ -251,7 +252,7 @@ class HybridPlanner:
                                          thin_keys=self.robust)
         return self._global
 
-    def plan_to(self, start_xy, goal_xy, extra_obstacles_xy: Optional[np.ndarray] = None) -> Any:
+    def plan_to(self, start_xy: Iterable[float], goal_xy: Iterable[float], extra_obstacles_xy: Optional[np.ndarray] = None) -> Any:
         """Run safe A* + key points (§1-2); does not install. Raises PlanningError subclasses."""
         return self.global_planner().plan(tuple(map(float, start_xy)), tuple(map(float, goal_xy)),
                                           extra_obstacles_xy=extra_obstacles_xy)
@@ -260,7 +261,7 @@ class HybridPlanner:
         """Run a :class:`ReplanRequest` (off the control loop); install the result yourself."""
         return self.plan_to(request.start_xy, request.goal_xy, request.obstacles_xy)
 
-    def set_goal(self, pose: Pose2D, goal_xy) -> Any:
+    def set_goal(self, pose: Pose2D, goal_xy: Iterable[float]) -> Any:
         """§5 "on a new goal": plan from ``pose`` to ``goal_xy`` and install; returns the GlobalPlan.
 
         The plan takes effect at the next :meth:`step`.
@@ -321,8 +322,8 @@ class HybridPlanner:
         last = tr.key_points_xy.shape[0] - 1
         gx, gy = float(tr.key_points_xy[last, 0]), float(tr.key_points_xy[last, 1])
         dist_goal = math.hypot(gx - pose.x, gy - pose.y)
-        base = dict(t=t, plan_id=tr.plan_id, key_point_count=last + 1, dist_to_goal=dist_goal,
-                    replan_count=self._replan_count)
+        base: dict[str, Any] = dict(t=t, plan_id=tr.plan_id, key_point_count=last + 1, dist_to_goal=dist_goal,
+                                    replan_count=self._replan_count)
         if tr.reached:
             return self._finish(STOP, LocalDiagnostics(status=GOAL_REACHED, subgoal_index=last,
                                                        subgoal_xy=(gx, gy), **base))
@@ -368,18 +369,23 @@ class HybridPlanner:
 
     # ----------------------------------------------------------------- robust profile
     def _robust_step(self, tr: _Tracking, scan: Scan, pose: Pose2D, t: float, view: Any, dec: LocalDecision,
-                     dist_goal: float, goal_xy: tuple[float, float], base: dict, perception: Perception) -> StepResult:
+                     dist_goal: float, goal_xy: tuple[float, float], base: dict[str, Any],
+                     perception: Perception) -> StepResult:
         """The robust layers decide the command (see :mod:`agv_runtime.planning.robust`)."""
+        robust = self._robust
+        assert robust is not None  # called only with the robust profile
         mc = self.cfg.planner.motion
         carrot = min(max(view.r_win, mc.carrot_min), mc.carrot_max)
-        out = self._robust.step(scan, pose, t, dec.command, self._previous, carrot, dist_goal, perception)
+        out = robust.step(scan, pose, t, dec.command, self._previous, carrot, dist_goal, perception)
         ch = dec.choice
-        extra = dict(mode=ch.kind, r_win_next=dec.r_win_next, psi=dec.psi, dr=dec.dr, region=ch.region,
-                     phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo,
-                     phi_star=ch.phi_star, dw_rob=dec.dw_rob, raw_command=dec.command, motion=out.motion,
-                     admissible=out.admissible, people=int(np.asarray(perception.people).reshape(-1, 5).shape[0]),
-                     people_ttc=out.people_ttc, recovery=out.recovery, recovery_reason=out.recovery_reason,
-                     remaining=out.remaining)
+        extra: dict[str, Any] = dict(
+            mode=ch.kind, r_win_next=dec.r_win_next, psi=dec.psi, dr=dec.dr, region=ch.region,
+            phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo,
+            phi_star=ch.phi_star, dw_rob=dec.dw_rob, raw_command=dec.command, motion=out.motion,
+            admissible=out.admissible, people=int(np.asarray(perception.people).reshape(-1, 5).shape[0]),
+            people_ttc=out.people_ttc, recovery=out.recovery, recovery_reason=out.recovery_reason,
+            remaining=out.remaining,
+        )
         if out.failed:
             self._track = None
             self._replan_pending = False
@@ -394,7 +400,7 @@ class HybridPlanner:
             self._last_request_t = t
             self._replan_count += 1
             request = ReplanRequest((float(pose.x), float(pose.y)), goal_xy,
-                                    self._robust.replan_obstacles(pose, t), out.replan, t)
+                                    robust.replan_obstacles(pose, t), out.replan, t)
         cmd = limit_acceleration(out.command, self._previous, self.cfg.robot.acc_max, self.cfg.robot.alpha_max,
                                  self.period)
         if out.recovery:
@@ -408,7 +414,7 @@ class HybridPlanner:
         return self._finish(cmd, diag)
 
     # ----------------------------------------------------------------- internals
-    def _line_of_sight(self, tr: _Tracking, pose: Pose2D):
+    def _line_of_sight(self, tr: _Tracking, pose: Pose2D) -> Callable[[int], bool]:
         """``reachable(k)`` for switching step 3: the eq. 5-7 cells between the robot's cell
         and key point k's cell are all outside the map's C-space (beyond the paper, see
         :func:`switch_subgoal`). A robot off the map sees nothing as reachable."""
@@ -416,8 +422,8 @@ class HybridPlanner:
 
         risk = self.global_planner().risk_map.risk
         g = self.grid
-        ri, rj = g.world_to_cell(np.array([pose.x]), np.array([pose.y]))
-        ri, rj = int(ri[0]), int(rj[0])
+        cell_i, cell_j = g.world_to_cell(np.array([pose.x]), np.array([pose.y]))
+        ri, rj = int(cell_i[0]), int(cell_j[0])
         cells = tr.plan.key_point_cells if hasattr(tr.plan, "key_point_cells") else None
 
         def reachable(k: int) -> bool:
@@ -455,7 +461,7 @@ class HybridPlanner:
         # caller's word (install_plan(plan) alone), a plan that answers a pending request is a replan.
         replan = self._replan_pending if self._pending_is_replan is None else self._pending_is_replan
         keep = old is not None and replan and not old.reached
-        r_win = old.r_win if keep else self.local_cfg.r_win_init
+        r_win = old.r_win if old is not None and keep else self.local_cfg.r_win_init
         self._track = _Tracking(plan=plan, plan_id=plan_id, path_xy=path, key_points_xy=kp,
                                 key_point_indices=kpi, index=1 if kp.shape[0] > 1 else 0, r_win=r_win)
         if self._robust is not None:

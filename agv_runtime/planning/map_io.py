@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import yaml
@@ -32,13 +33,13 @@ MODES = ("trinary", "scale", "raw")
 class MapError(ValueError):
     """A bad map file; the message names the file and, where it applies, the key."""
 
-    def __init__(self, path, message: str, key: str | None = None):
+    def __init__(self, path: str | Path, message: str, key: str | None = None):
         self.path = str(path)
         self.key = key
         super().__init__(f"{path}: {key}: {message}" if key else f"{path}: {message}")
 
 
-def load_map(yaml_path) -> GridMap:
+def load_map(yaml_path: str | Path) -> GridMap:
     """Read a map_server YAML file and its image; raises :class:`MapError` on any problem."""
     path = Path(yaml_path)
     meta = _read_yaml(path)
@@ -109,7 +110,7 @@ def pixels_to_occupancy(shade: np.ndarray, alpha_ok: np.ndarray, gray: np.ndarra
     return out
 
 
-def save_map(grid: GridMap, yaml_path, image_name: str | None = None, occupied_thresh: float = 0.65,
+def save_map(grid: GridMap, yaml_path: str | Path, image_name: str | None = None, occupied_thresh: float = 0.65,
              free_thresh: float = 0.196) -> Path:
     """Write ``grid`` as a trinary map_server map (PGM + YAML); returns the YAML path.
 
@@ -140,7 +141,7 @@ def save_map(grid: GridMap, yaml_path, image_name: str | None = None, occupied_t
 # --------------------------------------------------------------------------- helpers
 
 
-def _read_yaml(path: Path) -> dict:
+def _read_yaml(path: Path) -> dict[str, Any]:
     try:
         text = path.read_text()
     except OSError as exc:
@@ -156,24 +157,24 @@ def _read_yaml(path: Path) -> dict:
     return data
 
 
-def _required(meta: dict, key: str, path: Path):
+def _required(meta: dict[str, Any], key: str, path: Path) -> Any:
     if key not in meta or meta[key] is None:
         raise MapError(path, "required key is missing", key)
     return meta[key]
 
 
-def _is_number(v) -> bool:
+def _is_number(v: object) -> bool:
     return isinstance(v, (int, float)) and not isinstance(v, bool)
 
 
-def _number(meta: dict, key: str, path: Path) -> float:
+def _number(meta: dict[str, Any], key: str, path: Path) -> float:
     v = _required(meta, key, path)
     if not _is_number(v) or not math.isfinite(float(v)):
         raise MapError(path, f"expected a finite number, got {v!r}", key)
     return float(v)
 
 
-def _read_image(image_path: Path, yaml_path: Path, mode: str):
+def _read_image(image_path: Path, yaml_path: Path, mode: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """-> (shade 0..1, alpha_ok bool, gray 0..255) arrays in image row order."""
     try:
         from PIL import Image, UnidentifiedImageError
@@ -182,8 +183,9 @@ def _read_image(image_path: Path, yaml_path: Path, mode: str):
     if not image_path.is_file():
         raise MapError(yaml_path, f"image file {str(image_path)!r} not found", "image")
     try:
-        with Image.open(image_path) as img:
-            img.load()
+        with Image.open(image_path) as opened:
+            opened.load()
+            img: Image.Image = opened
             pil_mode = img.mode
             if pil_mode == "P":
                 img = img.convert("RGBA" if "transparency" in img.info else "RGB")

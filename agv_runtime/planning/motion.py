@@ -50,7 +50,9 @@ MIN_CARROT = 0.3
 
 
 @njit(nogil=True, cache=True)
-def _static_checks(px, py, reaches, kappas, directions, lengths, cap, lengths_near):
+def _static_checks(px: np.ndarray, py: np.ndarray, reaches: np.ndarray, kappas: np.ndarray, directions: np.ndarray,
+                   lengths: np.ndarray, cap: float,
+                   lengths_near: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Per candidate k, for the robot disk on the arc of curvature ``kappas[k]`` (forward when
     ``directions[k]`` > 0, backward otherwise), robot-frame points (px, py):
 
@@ -168,7 +170,7 @@ def _static_checks(px, py, reaches, kappas, directions, lengths, cap, lengths_ne
 
 
 @njit(nogil=True, cache=True)
-def _visible_index(px, py, sx, sy, last, reach):
+def _visible_index(px: np.ndarray, py: np.ndarray, sx: np.ndarray, sy: np.ndarray, last: int, reach: float) -> int:
     """The farthest path point ``q <= last`` (robot frame ``sx, sy``) the disk of ``reach`` can
     drive to in a straight line without touching a point (``px, py`` sorted by distance; a point
     already nearer than ``reach`` only blocks when the line comes closer to it); 0 if none."""
@@ -201,7 +203,7 @@ def _visible_index(px, py, sx, sy, last, reach):
 
 
 @njit(nogil=True, cache=True)
-def _speed_at(u0, u1, acc, dec, t):
+def _speed_at(u0: float, u1: float, acc: float, dec: float, t: float) -> tuple[float, float]:
     """(speed, distance) at time t of a ramp from u0 to u1 (>= 0) at acc / dec, then constant."""
     rate = acc if u1 >= u0 else dec
     tr = abs(u1 - u0) / rate
@@ -212,7 +214,7 @@ def _speed_at(u0, u1, acc, dec, t):
 
 
 @njit(nogil=True, cache=True)
-def _arc_at(kappa, s):
+def _arc_at(kappa: float, s: float) -> tuple[float, float, float]:
     """Robot-frame pose (x, y, heading) after signed arc length s on curvature kappa."""
     th = kappa * s
     if abs(kappa) < _EPS_KAPPA:
@@ -221,8 +223,11 @@ def _arc_at(kappa, s):
 
 
 @njit(nogil=True, cache=True)
-def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, times, prm, path_x, path_y,
-                     carrot_x, carrot_y, final, ppl, weights, nom_v, nom_w):
+def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w: np.ndarray, kappas: np.ndarray,
+                     directions: np.ndarray, groups: np.ndarray, v0: float, times: np.ndarray, prm: np.ndarray,
+                     path_x: np.ndarray, path_y: np.ndarray, carrot_x: float, carrot_y: float, final: bool,
+                     ppl: np.ndarray, weights: np.ndarray, nom_v: float,
+                     nom_w: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Everything :meth:`MotionSelector._evaluate` computes, per candidate, in one pass.
 
     Robot frame throughout (the robot at the origin, heading +x). ``px, py``: static points sorted
@@ -457,7 +462,8 @@ def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, tim
     return static_ok, static_t, contact, people_ttc, cost
 
 
-def speed_profile(u0: float, u1: float, acc: float, dec: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def speed_profile(u0: float | np.ndarray, u1: float | np.ndarray, acc: float, dec: float,
+                  t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Speed (m/s) and distance (m) at times ``t`` (s) ramping from ``u0`` to ``u1`` (both >= 0)
     at ``acc`` (speeding up) or ``dec`` (slowing down), then constant. Shapes broadcast."""
     u0 = np.asarray(u0, dtype=np.float64)

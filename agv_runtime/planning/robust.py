@@ -83,7 +83,8 @@ def boundary_points(grid: GridMap, unknown_is_obstacle: bool) -> np.ndarray:
     padded = np.pad(mask, 1, constant_values=True)
     inner = padded[1:-1, 1:-1]
     all_nb = padded[:-2, 1:-1] & padded[2:, 1:-1] & padded[1:-1, :-2] & padded[1:-1, 2:]
-    return inner & ~all_nb
+    faces: np.ndarray = inner & ~all_nb
+    return faces
 
 
 class _FaceIndex:
@@ -148,7 +149,7 @@ class RobustLayer:
         self._failed = ""
         self._behaviour_from = (0.0, 0.0)
         self._retry_after = -math.inf
-        self._blocked_key: tuple = ()
+        self._blocked_key: tuple[int, ...] = ()
         self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
         self._lane_since = -math.inf
 
@@ -415,7 +416,8 @@ class RobustLayer:
             return ahead
         seg = np.hypot(*np.diff(ahead, axis=0).T)
         ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg)]) / 1.0, 0.0, 1.0)[:, None]
-        return ahead + offset * ramp * self._normals(ahead)
+        shifted: np.ndarray = ahead + offset * ramp * self._normals(ahead)
+        return shifted
 
     # ------------------------------------------------------------------ world and path
     def static_points(self, scan: Scan, pose: Pose2D, moving_beams: Optional[np.ndarray]) -> np.ndarray:
@@ -446,7 +448,8 @@ class RobustLayer:
         k = np.rint((b - scan.angle_min) / scan.angle_increment).astype(np.int64)
         inside = (k >= 0) & (k < scan.count)
         kk = np.clip(k, 0, scan.count - 1)
-        return inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
+        seen: np.ndarray = inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
+        return seen
 
     def _faces_near(self, pose: Pose2D, radius: float) -> np.ndarray:
         return self._faces.near(pose.x, pose.y, radius)
