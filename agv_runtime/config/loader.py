@@ -135,7 +135,7 @@ def _convert(value: Any, tp: Any, key: str, meta: typing.Mapping[str, Any]) -> A
             item_tp = args[0] if (origin is list or (args and args[-1] is Ellipsis)) else args[n]
             out.append(_convert(item, item_tp, f"{key}[{n}]", meta))
         return tuple(out) if origin is tuple else out
-    if dataclasses.is_dataclass(tp):
+    if isinstance(tp, type) and dataclasses.is_dataclass(tp):
         return build_section(tp, value, key)
     if tp is Any:
         return value

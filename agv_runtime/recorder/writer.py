@@ -465,10 +465,11 @@ class McapRecorder:
         self._health = self._health_dict()
         self._accepting = True
         if gap is not None:
+            current = self._current.name if self._current is not None else "a new file"
             try:
                 self._note(logging.WARNING,
-                           f"MCAP recording resumed in {self._current.name} after {gap['record']['seconds']:.1f} s "
-                           f"without a log ({gap['reason']}; about {self._last_gap['messages_lost']} messages lost)")
+                           f"MCAP recording resumed in {current} after {gap['record']['seconds']:.1f} s "
+                           f"without a log ({gap['reason']}; about {gap['record']['messages_lost']} messages lost)")
             except Exception as exc:
                 self._interrupt(exc)
 

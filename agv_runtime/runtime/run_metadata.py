@@ -50,14 +50,14 @@ def config_from_raw(raw: Mapping[str, Any], overrides: Sequence[str] = (), base_
                     source: str = "log") -> Config:
     """Build a Config from a raw mapping plus ``--set`` overrides; ConfigError names the key and
     whether the log or the override supplied it."""
-    raw = json.loads(json.dumps(raw))  # a deep copy the overrides may change
+    tree: dict[str, Any] = json.loads(json.dumps(raw))  # a deep copy the overrides may change
     set_keys: dict[str, str] = {}
     for text in overrides:
         key, value = parse_override(text)
-        apply_override(raw, key, value)
+        apply_override(tree, key, value)
         set_keys[key] = text
     try:
-        cfg = build_section(Config, raw)
+        cfg = build_section(Config, tree)
     except ConfigError as exc:
         src = source
         for key, text in set_keys.items():

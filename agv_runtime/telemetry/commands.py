@@ -11,7 +11,7 @@ import json
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Optional, Union
+from typing import Any, NoReturn, Optional, Union
 
 import numpy as np
 
@@ -60,7 +60,7 @@ class InitialPoseCommand:
 Command = Union[GoalCommand, StopCommand, ReleaseCommand, InitialPoseCommand]
 
 
-def _reject_constant(name: str):
+def _reject_constant(name: str) -> NoReturn:
     raise CommandRejected(f"{name} is not a finite number")
 
 
@@ -77,20 +77,21 @@ def parse_goal(payload: bytes) -> tuple[float, float, Optional[float]]:
     unknown = sorted(set(body) - {"x", "y", "theta"})
     if unknown:
         raise CommandRejected(f"unknown field(s) {', '.join(unknown)} (expected x, y, optional theta)")
-    out = []
-    for key in ("x", "y", "theta"):
-        if key not in body:
-            if key == "theta":
-                out.append(None)
-                continue
-            raise CommandRejected(f"missing field {key!r}")
-        v = body[key]
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise CommandRejected(f"{key} must be a number, got {v!r}")
-        if not math.isfinite(v):
-            raise CommandRejected(f"{key} is not a finite number")
-        out.append(float(v))
-    return out[0], out[1], out[2]
+    x = _goal_number(body, "x")
+    y = _goal_number(body, "y")
+    theta = _goal_number(body, "theta") if "theta" in body else None
+    return x, y, theta
+
+
+def _goal_number(body: dict[str, Any], key: str) -> float:
+    if key not in body:
+        raise CommandRejected(f"missing field {key!r}")
+    v = body[key]
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise CommandRejected(f"{key} must be a number, got {v!r}")
+    if not math.isfinite(v):
+        raise CommandRejected(f"{key} is not a finite number")
+    return float(v)
 
 
 def parse_stop(payload: bytes) -> str:

@@ -70,9 +70,9 @@ class FeedbackDecoder:
         self.frames += 1
         for entry, value in values:
             if entry.field == "velocity":
-                self.vel_raw[entry.side] = value
+                self.vel_raw[entry.wheel] = value
             elif entry.field == "position":
-                self.unwrap[entry.side].update(value)
+                self.unwrap[entry.wheel].update(value)
         return values
 
     def on_frame(self, arbitration_id: int, data: bytes, t: float, *, extended: bool = False,

@@ -64,6 +64,13 @@ class PdoEntry:
     side: Optional[str]  # None for a per-node object (statusword)
 
     @property
+    def wheel(self) -> str:
+        """The side of a per-wheel entry (target, velocity, position)."""
+        if self.side is None:
+            raise ValueError(f"0x{self.index:04X}:{self.sub} ({self.field}) is a per-node object, not a wheel's")
+        return self.side
+
+    @property
     def bits(self) -> int:
         return codec.DATA_TYPES[self.dtype][1] * 8
 
@@ -108,7 +115,7 @@ class DriveProfile:
 
     def encode_rpdo(self, node: NodeLayout, raw: dict[str, int]) -> bytes:
         """The RPDO payload commanding ``raw[side]`` drive units on ``node``."""
-        return codec.pack_pdo(tuple(raw[e.side] for e in node.rpdo.entries), node.rpdo.dtypes)
+        return codec.pack_pdo(tuple(raw[e.wheel] for e in node.rpdo.entries), node.rpdo.dtypes)
 
     def decode_tpdo(self, tpdo: PdoLayout, data: bytes) -> Optional[list[tuple[PdoEntry, int]]]:
         values = codec.unpack_pdo(data, tpdo.dtypes)

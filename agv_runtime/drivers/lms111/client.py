@@ -323,6 +323,8 @@ class Lms111Client:
                 try:
                     code = tel.error_code
                 except DecodeError:
+                    code = None
+                if code is None:  # an sFA that does not decode
                     self.stats.bad_telegrams += 1
                     return
                 p.future.set_exception(SopasError(code, p.request))

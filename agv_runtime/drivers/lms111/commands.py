@@ -107,9 +107,10 @@ class DataConfig:
         unit = r.u8("unit")
         enc = r.byte("encoder")
         r.byte("encoder")
-        flags = [r.u8(what) for what in ("position", "device name", "comment", "time")]
+        with_pos, with_name, with_comment, with_time = (
+            bool(r.u8(what)) for what in ("position", "device name", "comment", "time"))
         interval = r.u16("output interval")
-        return cls(echoes, bool(remission), bool(res), unit, enc, *(bool(f) for f in flags), interval)
+        return cls(echoes, bool(remission), bool(res), unit, enc, with_pos, with_name, with_comment, with_time, interval)
 
 
 @dataclass(frozen=True)

@@ -135,7 +135,7 @@ def _reproject(stamp, a0, inc, n, r, valid, inten, mount, range_min, range_max) 
         sel = order[first]
         out_r[k[sel]] = r2[sel]
         out_v[k[sel]] = True
-        if inten is not None:
+        if inten is not None and out_i is not None:
             out_i[k[sel]] = inten[valid][keep][sel]
     return Scan(stamp, a0, inc, out_r, out_v, range_max, range_min, out_i)
 

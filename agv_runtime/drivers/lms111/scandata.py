@@ -178,7 +178,8 @@ def decode_scandata(data: bytes, dialect: Dialect) -> ScanData:
     ch8 = tuple(_read_channel(r, 8) for _ in range(n8))
     position = None
     if _flag(r, "position flag"):
-        position = Position(*(r.real("position") for _ in range(6)), r.u8("rotation type"))
+        x, y, z, rot_x, rot_y, rot_z = (r.real("position") for _ in range(6))
+        position = Position(x, y, z, rot_x, rot_y, rot_z, r.u8("rotation type"))
     name = r.string("device name", 16) if _flag(r, "device name flag") else None
     comment = r.string("comment", 128) if _flag(r, "comment flag") else None
     dtime = None
@@ -246,10 +247,10 @@ def encode_scandata_body(s: ScanData, dialect: Dialect) -> bytes:
             w.put_array(ch.data, bits)
     put(u16(s.position is not None))
     if s.position is not None:
-        p = s.position
-        for v in (p.x, p.y, p.z, p.rot_x, p.rot_y, p.rot_z):
+        pos = s.position
+        for v in (pos.x, pos.y, pos.z, pos.rot_x, pos.rot_y, pos.rot_z):
             put(real(v))
-        put(u8(p.rot_type))
+        put(u8(pos.rot_type))
     for text in (s.device_name, s.comment):
         put(u16(text is not None))
         if text is not None:
@@ -261,8 +262,8 @@ def encode_scandata_body(s: ScanData, dialect: Dialect) -> bytes:
             put(p)
     put(u16(s.event is not None))
     if s.event is not None:
-        e = s.event
-        for p in (fixed(e.type), u32(e.encoder_position), u32(e.time_us), i32(e.angle)):
+        ev = s.event
+        for p in (fixed(ev.type), u32(ev.encoder_position), u32(ev.time_us), i32(ev.angle)):
             put(p)
     head = s.command_type.encode() + b" LMDscandata "
     return head + w.getvalue()

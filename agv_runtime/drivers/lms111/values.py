@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import struct
 from collections.abc import Sequence
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -37,7 +37,8 @@ _DIGIT_TABLE = _HEX_LUT.tobytes()[:0x20] + b"\x00" + _HEX_LUT.tobytes()[0x21:]
 _HEX_DIGITS_AND_SPACE = _HEX_DIGITS + b" "
 # Per array width in hex digits: digit offsets from a token's end (column), place values.
 _RIGHT_ALIGN = {w: (np.arange(w, dtype=np.int64) - w)[:, None] for w in (2, 4, 8)}
-_PLACE_VALUES = {w: (16 ** np.arange(w - 1, -1, -1)).astype(dt) for w, dt in ((2, np.uint8), (4, np.uint16), (8, np.uint32))}
+_PLACE_VALUES: dict[int, np.ndarray] = {
+    w: (16 ** np.arange(w - 1, -1, -1)).astype(dt) for w, dt in ((2, np.uint8), (4, np.uint16), (8, np.uint32))}
 _F32 = struct.Struct(">f")
 
 _UNSIGNED_MAX = {"u8": 0xFF, "byte": 0xFF, "u16": 0xFFFF, "u32": 0xFFFFFFFF}
@@ -54,7 +55,9 @@ class Param(NamedTuple):
     """One typed parameter for a writer: kind is u8, byte, u16, u32, i32, real, string or fixed."""
 
     kind: str
-    value: object
+    # int for the integer kinds, float for real, str for string and fixed; the constructors
+    # below give each kind its type, the writers dispatch on ``kind``.
+    value: Any
 
 
 def u8(v: int) -> Param:

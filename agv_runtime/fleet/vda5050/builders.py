@@ -133,11 +133,11 @@ def state_body(ident: Identity, header_id: int, unix_s: float, s: StateSnapshot)
     body["batteryState"] = battery
     body["operatingMode"] = s.operating_mode
     errors = []
-    for e in s.errors:
-        d = {"errorType": e.error_type, "errorLevel": e.level, "errorDescription": e.description,
-             "errorReferences": _refs(e.references)}
-        if e.hint is not None:
-            d["errorHint"] = e.hint
+    for err in s.errors:
+        d = {"errorType": err.error_type, "errorLevel": err.level, "errorDescription": err.description,
+             "errorReferences": _refs(err.references)}
+        if err.hint is not None:
+            d["errorHint"] = err.hint
         errors.append(d)
     body["errors"] = errors
     body["information"] = [{"infoType": i.info_type, "infoLevel": i.level, "infoDescription": i.description,

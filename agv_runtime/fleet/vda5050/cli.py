@@ -31,7 +31,7 @@ import sys
 import time
 import uuid
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 from agv_runtime.cli import CliError
 from agv_runtime.fleet.vda5050.builders import Identity
@@ -122,8 +122,9 @@ def load_order_file(path: Path) -> dict:
             nid = item.get("id", f"n{k}")
             if not isinstance(nid, str) or not nid:
                 raise CliError(f"{where}.id: expected a non-empty string")
-            opt = {n: _num(item[n], f"{where}.{n}") for n in ("theta", "deviation_xy", "deviation_theta", "max_speed")
-                   if item.get(n) is not None}
+            opt: dict[str, Optional[float]] = {
+                n: _num(item[n], f"{where}.{n}") for n in ("theta", "deviation_xy", "deviation_theta", "max_speed")
+                if item.get(n) is not None}
             opt.setdefault("max_speed", speed)
             nodes.append(NodeSpec(nid, _num(item["x"], f"{where}.x"), _num(item["y"], f"{where}.y"),
                                   opt.get("theta"), opt.get("deviation_xy"), opt.get("deviation_theta"),

@@ -389,6 +389,7 @@ class Vda5050Machine:
                          extra=(ErrorRef("nodeId", first.node_id),), hint="send initPosition first")
             return
         p = first.position
+        assert p is not None  # the first node is released, and _check_content requires its position
         dev = self._dev_xy(p.allowed_deviation_xy)
         dist = math.hypot(p.x - pose.x, p.y - pose.y)
         if dist > dev:

@@ -13,9 +13,9 @@ Units as in the protocol: metres, radians, m/s; map frame of ``nodePosition.mapI
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Optional
+from typing import Any, Literal, Optional, overload
 
 import orjson
 
@@ -162,6 +162,10 @@ class _Reader:
             return None
         return self.d[key]
 
+    @overload
+    def string(self, key: str, required: Literal[True] = True) -> str: ...
+    @overload
+    def string(self, key: str, required: bool) -> Optional[str]: ...
     def string(self, key: str, required: bool = True) -> Optional[str]:
         v = self._get(key, required)
         if v is None and not required:
@@ -170,6 +174,10 @@ class _Reader:
             raise MessageError(self._p(key), f"expected a string, got {_kind(v)}")
         return v
 
+    @overload
+    def boolean(self, key: str, required: Literal[True] = True) -> bool: ...
+    @overload
+    def boolean(self, key: str, required: bool) -> Optional[bool]: ...
     def boolean(self, key: str, required: bool = True) -> Optional[bool]:
         v = self._get(key, required)
         if v is None and not required:
@@ -178,6 +186,10 @@ class _Reader:
             raise MessageError(self._p(key), f"expected true or false, got {_kind(v)}")
         return v
 
+    @overload
+    def integer(self, key: str, required: Literal[True] = True, lo: int = 0, hi: int = UINT32_MAX) -> int: ...
+    @overload
+    def integer(self, key: str, required: bool, lo: int = 0, hi: int = UINT32_MAX) -> Optional[int]: ...
     def integer(self, key: str, required: bool = True, lo: int = 0, hi: int = UINT32_MAX) -> Optional[int]:
         v = self._get(key, required)
         if v is None and not required:
@@ -190,6 +202,10 @@ class _Reader:
             raise MessageError(self._p(key), f"expected an integer in [{lo}, {hi}], got {v}")
         return v
 
+    @overload
+    def number(self, key: str, required: Literal[True] = True, lo: float = -math.inf, hi: float = math.inf) -> float: ...
+    @overload
+    def number(self, key: str, required: bool, lo: float = -math.inf, hi: float = math.inf) -> Optional[float]: ...
     def number(self, key: str, required: bool = True, lo: float = -math.inf, hi: float = math.inf) -> Optional[float]:
         v = self._get(key, required)
         if v is None and not required:
@@ -203,7 +219,11 @@ class _Reader:
             raise MessageError(self._p(key), f"expected a number in [{lo:g}, {hi:g}], got {v:g}")
         return v
 
-    def array(self, key: str, required: bool = True) -> Optional[list]:
+    @overload
+    def array(self, key: str, required: Literal[True] = True) -> list[Any]: ...
+    @overload
+    def array(self, key: str, required: bool) -> Optional[list[Any]]: ...
+    def array(self, key: str, required: bool = True) -> Optional[list[Any]]:
         v = self._get(key, required)
         if v is None and not required:
             return None
@@ -211,6 +231,10 @@ class _Reader:
             raise MessageError(self._p(key), f"expected an array, got {_kind(v)}")
         return v
 
+    @overload
+    def obj(self, key: str, required: Literal[True] = True) -> _Reader: ...
+    @overload
+    def obj(self, key: str, required: bool) -> Optional[_Reader]: ...
     def obj(self, key: str, required: bool = True) -> Optional[_Reader]:
         v = self._get(key, required)
         if v is None and not required:
@@ -370,7 +394,8 @@ def check_graph(order: Order) -> None:
             raise MessageError(f"nodes[{k}].released", "no released node may follow an unreleased node or edge")
         horizon = horizon or not node.released
     seen: dict[str, str] = {}
-    for kind, items in (("nodes", nodes), ("edges", edges)):
+    groups: tuple[tuple[str, Sequence[Node | Edge]], ...] = (("nodes", nodes), ("edges", edges))
+    for kind, items in groups:
         for k, item in enumerate(items):
             for a, act in enumerate(item.actions):
                 where = f"{kind}[{k}].actions[{a}].actionId"

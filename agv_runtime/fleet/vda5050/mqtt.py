@@ -110,7 +110,7 @@ class MqttTransport:
 
         c = self.cfg
         proto = mqtt.MQTTv5 if c.protocol == "5" else mqtt.MQTTv311
-        kw = {} if proto == mqtt.MQTTv5 else {"clean_session": True}
+        kw: dict[str, Any] = {} if proto == mqtt.MQTTv5 else {"clean_session": True}
         client = mqtt.Client(callback_api_version=mqtt.CallbackAPIVersion.VERSION2, client_id=self.client_id,
                              protocol=proto, **kw)
         if c.credentials_file is not None:
