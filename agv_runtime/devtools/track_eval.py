@@ -41,7 +41,7 @@ import time
 from collections.abc import Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 from scipy.optimize import linear_sum_assignment
@@ -50,6 +50,9 @@ from agv_runtime.devtools.sim.raycast import LidarModel, cast_circles, simulate_
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.types import Pose2D
+
+if TYPE_CHECKING:
+    from agv_runtime.perception import Track
 
 KINDS = ("crossing", "headon", "occlude", "mixed", "static")
 HALL = (28.0, 14.0)
@@ -102,7 +105,7 @@ def hall_map(rng: np.random.Generator) -> GridMap:
 
 
 def _person(rng, a, b, start_time: float = 0.0, speed: Optional[float] = None) -> DynamicObstacle:
-    return DynamicObstacle(float(rng.uniform(0.2, 0.3)), (tuple(map(float, a)), tuple(map(float, b))),
+    return DynamicObstacle(float(rng.uniform(0.2, 0.3)), ((float(a[0]), float(a[1])), (float(b[0]), float(b[1]))),
                            float(rng.uniform(0.2, 1.2)) if speed is None else float(speed), loop=True,
                            start_time=start_time)
 
@@ -205,14 +208,14 @@ def run_case(case: Case, tracking_cfg) -> dict:
     min_pts = tracking_cfg.min_points
     drift = np.zeros(3)
     alpha = math.exp(-case.period / 2.0)  # slow drift, 2 s correlation time
-    sums = {"pos_se": 0.0, "pos_n": 0, "vel_se": 0.0, "vel_n": 0, "vel_steady_se": 0.0, "vel_steady_n": 0,
+    sums: dict[str, Any] = {"pos_se": 0.0, "pos_n": 0, "vel_se": 0.0, "vel_n": 0, "vel_steady_se": 0.0, "vel_steady_n": 0,
             "vis_n": 0, "vis_matched": 0, "walk_n": 0, "walk_moving": 0, "id_switches": 0, "reacquired": 0, "confirm_times": [],
             "never_confirmed": 0, "moving_times": [], "false_moving_ids": 0, "false_confirmed_scans": 0, "scans": 0, "update_ms": [],
             "minutes": case.duration / 60.0, "people": n_p}
-    first_vis = [None] * n_p
-    confirmed_at = [None] * n_p
-    moving_at = [None] * n_p
-    last_id = [None] * n_p
+    first_vis: list[Optional[float]] = [None] * n_p
+    confirmed_at: list[Optional[float]] = [None] * n_p
+    moving_at: list[Optional[float]] = [None] * n_p
+    last_id: list[Optional[int]] = [None] * n_p
     last_seen = [0.0] * n_p
     false_moving: set[int] = set()
     steps = int(round(case.duration / case.period))
@@ -245,14 +248,14 @@ def run_case(case: Case, tracking_cfg) -> dict:
             if vis[i] and first_vis[i] is None:
                 first_vis[i] = t
         # Matching confirmed tracks to people.
-        match = [None] * n_p
+        match: list[Optional[Track]] = [None] * n_p
         if n_p and tracks:
             txy = np.array([(tr.x, tr.y) for tr in tracks])
             dist = np.hypot(pos[:, None, 0] - txy[None, :, 0], pos[:, None, 1] - txy[None, :, 1])
             rows, cols = linear_sum_assignment(np.where(dist <= MATCH_GATE, dist, 1e6))
             for r, c in zip(rows, cols):
                 if dist[r, c] <= MATCH_GATE:
-                    match[r] = tracks[c]
+                    match[int(r)] = tracks[c]
         for i, d in enumerate(people):
             tr = match[i]
             if tr is not None and first_vis[i] is not None and confirmed_at[i] is None:
@@ -268,7 +271,8 @@ def run_case(case: Case, tracking_cfg) -> dict:
                 last_seen[i] = t
             if not vis[i]:
                 continue
-            settled = first_vis[i] is not None and t - first_vis[i] >= SETTLE
+            seen_from = first_vis[i]
+            settled = seen_from is not None and t - seen_from >= SETTLE
             if settled:
                 sums["vis_n"] += 1
                 sums["vis_matched"] += tr is not None
@@ -299,16 +303,17 @@ def run_case(case: Case, tracking_cfg) -> dict:
             if n_p and not near and not _near_static(world, tr):
                 sums["false_confirmed_scans"] += 1
     for i in range(n_p):
-        if first_vis[i] is None:
+        seen_at, confirmed, moved = first_vis[i], confirmed_at[i], moving_at[i]
+        if seen_at is None:
             continue
-        if confirmed_at[i] is None:
+        if confirmed is None:
             sums["never_confirmed"] += 1
         else:
-            sums["confirm_times"].append(confirmed_at[i] - first_vis[i])
+            sums["confirm_times"].append(confirmed - seen_at)
         # From when the person was both visible and walking to the track's first moving flag.
-        walk_from = max(first_vis[i], people[i].start_time)
-        if moving_at[i] is not None and walk_from <= moving_at[i]:
-            sums["moving_times"].append(moving_at[i] - walk_from)
+        walk_from = max(seen_at, people[i].start_time)
+        if moved is not None and walk_from <= moved:
+            sums["moving_times"].append(moved - walk_from)
     sums["false_moving_ids"] = len(false_moving)
     return sums
 

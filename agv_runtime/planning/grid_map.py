@@ -54,6 +54,9 @@ class GridMap:
             mask |= occ < 0
         return mask
 
+    # Arrays in, arrays out; plain numbers in, numpy scalars out (array-likes: arrays).
+    @overload
+    def world_to_cell(self, x: np.ndarray, y: np.ndarray) -> tuple[npt.NDArray[np.int64], npt.NDArray[np.int64]]: ...
     @overload
     def world_to_cell(self, x: float, y: float) -> tuple[np.int64, np.int64]: ...
     @overload
@@ -64,6 +67,10 @@ class GridMap:
         j = np.floor((np.asarray(y, dtype=float) - self.origin_y) / self.resolution).astype(np.int64)
         return i, j
 
+    @overload
+    def cell_to_world(
+        self, i: np.ndarray, j: np.ndarray
+    ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]: ...
     @overload
     def cell_to_world(self, i: float, j: float) -> tuple[np.float64, np.float64]: ...
     @overload
@@ -76,6 +83,8 @@ class GridMap:
         y = self.origin_y + (np.asarray(j, dtype=float) + 0.5) * self.resolution
         return x, y
 
+    @overload
+    def in_bounds(self, i: np.ndarray, j: np.ndarray) -> npt.NDArray[np.bool_]: ...
     @overload
     def in_bounds(self, i: float, j: float) -> np.bool_: ...
     @overload

@@ -118,8 +118,8 @@ def run(args: argparse.Namespace) -> dict:
             sup.step(SafetyInputs(now, now - 0.005, 0.02, now - 0.01, False, True, 0, gap,
                                   points_xy=p if sup.fields is not None else None, measured=measured, command=cmd))
 
-        for k, (s, p) in enumerate(zip(scans, points)):
-            w, c = _timed(step, k, s, p)
+        for k, (scan_k, points_k) in enumerate(zip(scans, points)):
+            w, c = _timed(step, k, scan_k, points_k)
             us.append(w)
             cpu.append(c)
         out[name] = _stats(us, cpu)

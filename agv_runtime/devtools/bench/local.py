@@ -49,8 +49,8 @@ def bench_path(nodes: int = 2000, res: float = 0.05) -> BenchPlan:
         y, right = y + 4.0, not right
     pts = [np.array(corners[0])]
     kpi = [0]
-    for a, b in zip(corners[:-1], corners[1:]):
-        a, b = np.array(a), np.array(b)
+    for ca, cb in zip(corners[:-1], corners[1:]):
+        a, b = np.array(ca), np.array(cb)
         steps = int(round(float(np.abs(b - a).sum()) / res))
         for k in range(1, steps + 1):
             pts.append(a + (b - a) * k / steps)

@@ -109,7 +109,9 @@ def run(args: argparse.Namespace) -> dict:
         loc.update_scan(scan)
         update_ms.append((time.perf_counter() - t0) * 1e3)
         update_cpu_ms.append((time.thread_time() - c0) * 1e3)
-        e = loc.estimate().pose
+        est = loc.estimate()
+        assert est is not None  # reset() gave the localizer a pose
+        e = est.pose
         errors.append(math.hypot(e.x - pose.x, e.y - pose.y))
         head_errors.append(abs(math.remainder(e.theta - pose.theta, 2 * math.pi)))
     status = loc.status()
@@ -128,7 +130,9 @@ def run(args: argparse.Namespace) -> dict:
         t0 = time.perf_counter()
         g.update_scan(scan)
         global_ms.append((time.perf_counter() - t0) * 1e3)
-        e = g.estimate().pose
+        g_est = g.estimate()
+        assert g_est is not None  # reset() gave the localizer a pose
+        e = g_est.pose
         global_err.append(math.hypot(e.x - truth.x, e.y - truth.y))
 
     skip = 5 if len(update_ms) > 20 else 0  # first calls warm caches

@@ -38,6 +38,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -270,13 +271,13 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
     else:
         mock_bus = can.Bus(interface="virtual", channel=channel)
         drive = MockDrive.from_config(mock_bus, cfg.drives, own_bus=True).start()
-    state = {"measuring": False, "t0": 0.0, "driving_ticks": 0, "arrived_at": None}
+    state: dict[str, Any] = {"measuring": False, "t0": 0.0, "driving_ticks": 0, "arrived_at": None}
     reports = []
 
     def mock_tids() -> list[int]:
-        tids = []
+        tids: list[int | None] = []
         if drive is None:
-            return tids
+            return []
         if drive._thread is not None:
             tids.append(drive._thread.native_id)
         notifier = drive._notifier
@@ -330,7 +331,7 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
         if ticks is not None:
             while len(reports) < ticks and not task.done():
                 await asyncio.sleep(0.05)
-        else:
+        elif seconds is not None:
             await asyncio.sleep(seconds)
         state["measuring"] = False
         wall = time.monotonic() - state["t0"]
@@ -345,7 +346,9 @@ def _phase(period: float, ticks: int | None, seconds: float | None, log_dir: str
                 continue
             group = _group(name)
             by_thread[group] = by_thread.get(group, 0.0) + used
-        rec_status = app.recorder.status
+        recorder = app.recorder
+        assert recorder is not None  # this bench runs with the recorder on
+        rec_status = recorder.status
         vda = None
         if vda0 is not None:
             b = app.vda5050.bridge
@@ -421,10 +424,10 @@ def _broker(spec: str | None, directory: str, procs: list) -> tuple[str, int] | 
     from agv_runtime.cli import CliError
 
     if spec != "auto":
-        host, sep, port = spec.rpartition(":")
-        if not sep or not host or not port.isdigit():
+        host, sep, port_text = spec.rpartition(":")
+        if not sep or not host or not port_text.isdigit():
             raise CliError(f"--vda5050: expected HOST:PORT, got {spec!r}")
-        return host, int(port)
+        return host, int(port_text)
     import getpass
     import shutil
     import subprocess

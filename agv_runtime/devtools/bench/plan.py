@@ -33,6 +33,8 @@ import statistics
 import subprocess
 import sys
 import time
+from collections.abc import Callable
+from typing import TypeVar
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -117,8 +119,11 @@ class _Peak:
         return False
 
 
-def _median_ms(fn, repeats: int) -> tuple[float, object]:
-    times, out = [], None
+_T = TypeVar("_T")
+
+
+def _median_ms(fn: Callable[[], _T], repeats: int) -> tuple[float, _T]:
+    times = []
     for _ in range(repeats):
         t0 = time.perf_counter()
         out = fn()
@@ -155,8 +160,8 @@ def _run_case(case: str, repeats: int) -> dict:
         planner = GlobalPlanner(grid, 0.25, cfg)
         with _Peak() as p_plan:
             plan_ms, plan = _median_ms(lambda: planner.plan(start, goal), repeats)
-        s = tuple(int(v) for v in plan.path_cells[0])
-        g = tuple(int(v) for v in plan.path_cells[-1])
+        s = (int(plan.path_cells[0, 0]), int(plan.path_cells[0, 1]))
+        g = (int(plan.path_cells[-1, 0]), int(plan.path_cells[-1, 1]))
         astar_ms, _ = _median_ms(lambda: astar_mod.astar(planner.risk_map.risk, s, g), repeats)
         return {"cells": n * n, "risk_ms": risk_ms, "plan_ms": plan_ms, "astar_ms": astar_ms,
                 "expanded": plan.expanded, "path_cells": int(plan.path_cells.shape[0]),
@@ -173,8 +178,8 @@ def _run_case(case: str, repeats: int) -> dict:
         grid, cfg, GlobalPlanner, start, goal = _warehouse_planner(n)
         planner = GlobalPlanner(grid, 0.25, cfg)
         plan = planner.plan(start, goal)
-        s = tuple(int(v) for v in plan.path_cells[0])
-        g = tuple(int(v) for v in plan.path_cells[-1])
+        s = (int(plan.path_cells[0, 0]), int(plan.path_cells[0, 1]))
+        g = (int(plan.path_cells[-1, 0]), int(plan.path_cells[-1, 1]))
         risk = planner.risk_map.risk
         fast_ms, fast = _median_ms(lambda: astar_mod.astar(risk, s, g), max(repeats, 3))
         with _Peak() as p:

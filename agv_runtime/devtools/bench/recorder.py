@@ -55,7 +55,9 @@ def run(args: argparse.Namespace) -> dict:
             rec = McapRecorder(RecorderConfig(fsync=False, min_free_bytes=0), d, wake_per_message=False)
             rec.start()
             # The writer thread's own CPU clock (ns resolution; /proc ticks are 10 ms).
-            writer_clock = time.pthread_getcpuclockid(rec._thread.ident)
+            thread = rec._thread
+            assert thread is not None and thread.ident is not None  # start() started it
+            writer_clock = time.pthread_getcpuclockid(thread.ident)
             writer_cpu0 = time.clock_gettime(writer_clock)
             frames = [can.Message(arbitration_id=0x181 + (i % 4), data=bytes([i, 0, 0x37, 6, 0, 0, 1, 2]),
                                   is_extended_id=False) for i in range(max(0, args.can_frames))]
@@ -88,7 +90,7 @@ def run(args: argparse.Namespace) -> dict:
                     rec.record_health(dec, now)
                     rec.record_diagnostics({"status": "tracking", "subgoal_index": 2, "r_win": 1.2}, now)
                     rec.record_tracks(tracks, now, 0.24)
-                    if args.fields_every > 0 and k % args.fields_every == 0:
+                    if args.fields_every > 0 and k % args.fields_every == 0 and dec.fields is not None:
                         rec.record_fields(fields.drawn(dec.fields), now)
                     b = time.perf_counter()
                     rec.kick()

@@ -116,6 +116,7 @@ def _start_mock_lidar(procs: _Procs) -> int:
     p = procs.add(subprocess.Popen([sys.executable, "-m", "agv_runtime", "mock-lidar", "--port", "0",
                                     "--frequency", "50", "--resolution", "0.5"],
                                    stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    assert p.stdout is not None and p.stderr is not None  # both piped above
     line = p.stdout.readline()
     try:
         return int(line.split("127.0.0.1:", 1)[1].split()[0])
@@ -385,8 +386,8 @@ def _analyse(result: dict, rotate: float) -> dict:
     targets = {
         "rotations_ge_2": rotations >= 2,
         "rss_slope_le_5mb_per_h": rss_slope is not None and rss_slope <= TARGET_RSS_SLOPE_MB_H,
-        "threads_no_growth": base is not None and last["threads"] <= base["threads"],
-        "fds_no_growth": base is not None and last["fds"] <= base["fds"],
+        "threads_no_growth": base is not None and last is not None and last["threads"] <= base["threads"],
+        "fds_no_growth": base is not None and last is not None and last["fds"] <= base["fds"],
         "cpu_le_10pct": bool(cpu) and float(np.mean(cpu)) <= TARGET_CPU_PCT,
     }
     out = {k: v for k, v in result.items() if k != "samples"}

@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> dict:
         if target:
             row["meets_target"] = row["p99_ms"] <= TARGET_P99_MS
             row["cpu_meets_target"] = row["cpu_p99_ms"] <= TARGET_P99_MS
-            ok = ok and row["meets_target"]
+            ok = ok and bool(row["meets_target"])
         out[name] = row
     out["meets_target"] = ok
     return out

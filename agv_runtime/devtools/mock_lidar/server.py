@@ -324,6 +324,7 @@ class MockLms111:
         self._conns.add(conn)
         self.stats.connections += 1
         task = asyncio.current_task()
+        assert task is not None  # a connection callback runs in its own task
         self._tasks.add(task)
         sender = asyncio.ensure_future(self._sender(conn))
         framer = make_framer(self.dialect, 65536)

@@ -51,7 +51,7 @@ def replay_capture(telegrams: Iterable[bytes | str | Path], dialect: str | None 
     ``.txt`` CoLa A bodies), one per scan period."""
     from agv_runtime.drivers.lms111.scandata import NO_RETURN_BELOW, decode_scandata
 
-    profiles = []
+    profiles: list[np.ndarray] = []
     for item in telegrams:
         d = dialect
         if isinstance(item, (str, Path)):
@@ -67,6 +67,8 @@ def replay_capture(telegrams: Iterable[bytes | str | Path], dialect: str | None 
                 d = "cola-b" if raw[:4] == b"\x02\x02\x02\x02" else "cola-a"
         scan = decode_scandata(raw, d)
         ch = scan.channel("DIST1")
+        if ch is None:
+            raise ValueError(f"replay_capture: telegram {len(profiles)} has no DIST1 channel")
         r = ch.data.astype(np.float64) * ch.scale * 0.001 + ch.offset
         profiles.append(np.where(ch.data >= NO_RETURN_BELOW, r, np.nan))
     if not profiles:

@@ -36,14 +36,14 @@ class RobotStatus:
 
     # -- derived views -----------------------------------------------------------------------
     def pose(self) -> Optional[tuple[float, float, float]]:
-        p = (self.state or {}).get("pose")
+        p: Any = (self.state or {}).get("pose")  # any shape: a bad one is None below
         try:
             return float(p["x"]), float(p["y"]), float(p["theta"])
         except (TypeError, KeyError, ValueError):
             return None
 
     def velocity(self) -> Optional[tuple[float, float]]:
-        v = (self.state or {}).get("velocity")
+        v: Any = (self.state or {}).get("velocity")
         try:
             return float(v["v"]), float(v["omega"])
         except (TypeError, KeyError, ValueError):

@@ -178,15 +178,15 @@ class Replayer:
             self.core.deliver_plan(self._compute(job))
         self._own = []
         for d in rec.delivered:
-            job = self._jobs.pop(d.job_id, None)
-            if job is None:
+            asked = self._jobs.pop(d.job_id, None)
+            if asked is None:
                 self._note(k, rec, f"the log delivers plan job {d.job_id}, which this replay did not ask for")
                 continue
-            outcome = self._compute(job)
+            outcome = self._compute(asked)
             if (outcome.plan is not None) != d.ok or (not d.ok and outcome.error != d.error):
                 got = "a plan" if outcome.plan is not None else f"error {outcome.error!r}"
                 want = "a plan" if d.ok else f"error {d.error!r}"
-                self._note(k, rec, f"plan job {d.job_id} ({job.reason}): the log got {want}, the replay {got}")
+                self._note(k, rec, f"plan job {d.job_id} ({asked.reason}): the log got {want}, the replay {got}")
             self.core.deliver_plan(outcome)
 
     def _compute(self, job: PlanJob):

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from agv_runtime.planning.obstacle_memory import ObstacleMemory
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 
@@ -103,7 +104,7 @@ class AStarPursuit:
         self.stop_events = 0
 
     def set_goal(self, pose: Pose2D, goal_xy: tuple[float, float]) -> None:
-        result = self.plan((pose.x, pose.y), tuple(goal_xy))
+        result = self.plan((pose.x, pose.y), (goal_xy[0], goal_xy[1]))
         path = np.asarray(getattr(result, "path_xy", result), dtype=np.float64).reshape(-1, 2)
         goal = np.asarray(goal_xy, dtype=np.float64)
         if path.shape[0] == 0 or not np.array_equal(path[-1], goal):
@@ -131,7 +132,7 @@ class _PlanFollower:
     never raises a ReplanRequest."""
 
     name = "baseline"
-    memory = None  # baselines keep no obstacle memory
+    memory: ObstacleMemory | None = None  # baselines keep no obstacle memory
 
     def __init__(self, cfg):
         self.cfg = cfg
@@ -248,6 +249,7 @@ class DwaFollower(_PlanFollower):
 
     def carrot_point(self, pose: Pose2D) -> np.ndarray:
         path = self.path
+        assert path is not None  # step() drives only with a plan installed
         hi = min(path.shape[0], self.progress + self.search_window)
         seg = path[self.progress:hi]
         self.progress += int(np.argmin(np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)))

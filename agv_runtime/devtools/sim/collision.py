@@ -130,7 +130,7 @@ class ClearanceField:
 
     world: World
     robot_radius: float
-    _d_c: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    _d_c: np.ndarray = field(init=False, repr=False)  # set by __post_init__
     _any: bool = field(default=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -154,7 +154,7 @@ class ClearanceField:
                               float(g.resolution), xy, out)
         return out
 
-    def shape_distance(self, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
+    def shape_distance(self, xy: np.ndarray, times: np.ndarray | float) -> np.ndarray:
         """(P,) distance (m) from points ``xy`` (P, 2) at simulated ``times`` (P,) to the nearest
         static box, static circle or dynamic disk (0 inside; inf when there are none)."""
         xy = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
@@ -181,11 +181,11 @@ class ClearanceField:
                                w.dynamic_radii(), dyn)
         return {"map": float(self.grid_distance(p)[0]), "static": float(static[0]), "dynamic": float(dyn[0])}
 
-    def obstacle_distance(self, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
+    def obstacle_distance(self, xy: np.ndarray, times: np.ndarray | float) -> np.ndarray:
         """(P,) distance D (m) from each point to the nearest obstacle of any kind."""
         return np.minimum(self.grid_distance(xy), self.shape_distance(xy, times))
 
-    def clearance(self, xy: np.ndarray, times: np.ndarray) -> np.ndarray:
+    def clearance(self, xy: np.ndarray, times: np.ndarray | float) -> np.ndarray:
         """(P,) clearance of the robot disk centred at ``xy`` at ``times``: D - robot_radius (m);
         negative = overlap (collision)."""
         return self.obstacle_distance(xy, times) - self.robot_radius

@@ -213,6 +213,7 @@ def _spawn_mock_drive(interface: str, channel: str, cfg: Config, procs: list) ->
         cmd += ["--set", s]
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     procs.append(p)
+    assert p.stdout is not None and p.stderr is not None  # both piped above
     line = p.stdout.readline()
     if "ready" not in line:
         err = p.stderr.read() if p.poll() is not None else line
@@ -315,7 +316,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         zport = free_port()
         cfg = hil_config(base_cfg, scn, lidar_port=mock_lidar.port, can_interface=iface, can_channel=channel,
                          zenoh_port=zport, out_dir=out_dir, vda5050=vda5050)
-        ticks = {"first": None, "last": None}
+        ticks: dict[str, Optional[float]] = {"first": None, "last": None}
         stop = asyncio.Event()
         if vda5050 is not None and threading.current_thread() is threading.main_thread():
             import signal

@@ -18,6 +18,7 @@ Units: metres; ``update`` takes cumulative values, like :class:`WheelOdometry`.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -51,7 +52,7 @@ class OdometryCorruptor:
         self._rng = np.random.default_rng(params.seed)
         s = self._rng.normal(0.0, params.scale_std, 2) if params.scale_std > 0 else np.zeros(2)
         self.scale = np.array([1.0 + s[0] - 0.5 * params.track_bias, 1.0 + s[1] + 0.5 * params.track_bias])
-        self._true = None  # last true cumulative (left, right)
+        self._true: Optional[np.ndarray] = None  # last true cumulative (left, right)
         self._meas = np.zeros(2)
         self._slip_left = 0.0  # remaining travel (m) of the current slip event
         self._slip_wheel = 0

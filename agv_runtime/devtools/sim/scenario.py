@@ -152,6 +152,11 @@ class _Reader:
             self.fail(key, f"expected a list of {n} numbers, got {value!r}")
         return tuple(self.number(v, f"{key}[{k}]", **kw) for k, v in enumerate(value))
 
+    def point(self, value: Any, key: str, **kw: Any) -> tuple[float, float]:
+        """``[x, y]``: :meth:`vector` of two."""
+        x, y = self.vector(value, key, 2, **kw)
+        return x, y
+
     def boolean(self, value: Any, key: str) -> bool:
         if not isinstance(value, bool):
             self.fail(key, f"expected true or false, got {value!r}")
@@ -210,12 +215,12 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
     if ("goal" in raw) == ("goals" in raw):
         r.fail("goal", "give exactly one of 'goal: [x, y]' or 'goals: [[x, y], ...]'")
     if "goal" in raw:
-        goals = (r.vector(raw["goal"], "goal", 2),)
+        goals: tuple[tuple[float, float], ...] = (r.point(raw["goal"], "goal"),)
     else:
         lst = r.items(raw["goals"], "goals")
         if not lst:
             r.fail("goals", "expected at least one goal")
-        goals = tuple(r.vector(g, f"goals[{k}]", 2) for k, g in enumerate(lst))
+        goals = tuple(r.point(g, f"goals[{k}]") for k, g in enumerate(lst))
     time_limit = r.number(raw["time_limit"], "time_limit", gt=0.0)
 
     boxes: list[BoxObstacle] = []
@@ -236,15 +241,15 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
             r.mapping(ob, key, ("type", "center", "size", "yaw", "allow_overlap"), required=("center", "size"))
             box_keys.append(key)
             boxes.append(BoxObstacle(
-                r.vector(ob["center"], f"{key}.center", 2),
-                r.vector(ob["size"], f"{key}.size", 2, gt=0.0),
+                r.point(ob["center"], f"{key}.center"),
+                r.point(ob["size"], f"{key}.size", gt=0.0),
                 r.number(ob.get("yaw", 0.0), f"{key}.yaw"),
             ))
         else:
             r.mapping(ob, key, ("type", "center", "radius", "allow_overlap"), required=("center", "radius"))
             circle_keys.append(key)
             circles.append(CircleObstacle(
-                r.vector(ob["center"], f"{key}.center", 2),
+                r.point(ob["center"], f"{key}.center"),
                 r.number(ob["radius"], f"{key}.radius", gt=0.0),
             ))
 
@@ -263,7 +268,7 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
             r.fail(f"{key}.waypoints", "expected at least one waypoint [x, y]")
         dynamic.append(DynamicObstacle(
             radius=r.number(ob["radius"], f"{key}.radius", gt=0.0),
-            waypoints=tuple(r.vector(w, f"{key}.waypoints[{n}]", 2) for n, w in enumerate(wps)),
+            waypoints=tuple(r.point(w, f"{key}.waypoints[{n}]") for n, w in enumerate(wps)),
             speed=r.number(ob["speed"], f"{key}.speed", ge=0.0),
             loop=r.boolean(ob.get("loop", False), f"{key}.loop"),
             start_time=r.number(ob.get("start_time", 0.0), f"{key}.start_time", ge=0.0),
@@ -281,9 +286,9 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
     odometry: list[tuple[str, float]] = []
     if raw.get("odometry") is not None:
         od = r.mapping(raw["odometry"], "odometry", ODOMETRY_KEYS)
-        for k in ODOMETRY_KEYS:
-            if k in od:
-                odometry.append((k, r.number(od[k], f"odometry.{k}", ge=None if k == "track_bias" else 0.0)))
+        for name in ODOMETRY_KEYS:
+            if name in od:
+                odometry.append((name, r.number(od[name], f"odometry.{name}", ge=None if name == "track_bias" else 0.0)))
 
     overrides: list[tuple[str, Any]] = []
     if raw.get("set") is not None:

@@ -7,6 +7,7 @@ function of simulated time ``t`` (seconds since the start of the run): the world
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -89,8 +90,8 @@ class DynamicObstacle:
     speed: float
     loop: bool = False
     start_time: float = 0.0
-    _pts: np.ndarray = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
-    _cum: np.ndarray = field(default=None, repr=False, compare=False)  # type: ignore[assignment]
+    _pts: np.ndarray = field(init=False, repr=False, compare=False)  # set by __post_init__
+    _cum: np.ndarray = field(init=False, repr=False, compare=False)  # set by __post_init__
 
     def __post_init__(self) -> None:
         pts = np.asarray(self.waypoints, dtype=np.float64).reshape(-1, 2)
@@ -136,10 +137,10 @@ class World:
     circles: tuple[CircleObstacle, ...] = ()
     dynamic: tuple[DynamicObstacle, ...] = ()
     unknown_is_obstacle: bool = True
-    _mask: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
-    _boxes: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
-    _routes: tuple = field(default=None, repr=False)  # type: ignore[assignment]
-    _static_circles: np.ndarray = field(default=None, repr=False)  # type: ignore[assignment]
+    _mask: np.ndarray = field(init=False, repr=False)  # set by __post_init__
+    _boxes: np.ndarray = field(init=False, repr=False)  # set by __post_init__
+    _routes: tuple[np.ndarray, ...] = field(init=False, repr=False)  # set by __post_init__
+    _static_circles: np.ndarray = field(init=False, repr=False)  # set by __post_init__
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "_mask", self.grid.obstacle_mask(self.unknown_is_obstacle))
@@ -201,7 +202,8 @@ class World:
         times = np.ascontiguousarray(times, dtype=np.float64).reshape(-1)
         if not self.dynamic:
             return np.zeros((times.size, 0, 2))
-        return _route_positions(*self._routes[:-1], times)
+        pts, cum, counts, speed, start, loop, _radii = self._routes
+        return _route_positions(pts, cum, counts, speed, start, loop, times)
 
     def dynamic_radii(self) -> np.ndarray:
         """(D,) radii of the dynamic obstacles (m)."""
@@ -212,7 +214,7 @@ class World:
         return max((d.speed for d in self.dynamic), default=0.0)
 
 
-def _pack_routes(dynamic) -> tuple:
+def _pack_routes(dynamic: Sequence[DynamicObstacle]) -> tuple[np.ndarray, ...]:
     """The dynamic obstacles' routes as the arrays :func:`_route_positions` takes, plus radii."""
     d = len(dynamic)
     m = max((o._pts.shape[0] for o in dynamic), default=1)
@@ -226,14 +228,14 @@ def _pack_routes(dynamic) -> tuple:
         counts[k] = n
     if d and counts.min() < 2:
         # A single waypoint: a second identical point keeps the segment arithmetic uniform.
-        for k in np.nonzero(counts < 2)[0]:
+        for single in np.nonzero(counts < 2)[0]:
             if m < 2:
                 pts = np.concatenate([pts, pts], axis=1)
                 cum = np.concatenate([cum, cum], axis=1)
                 m = 2
-            pts[k, 1] = pts[k, 0]
-            cum[k, 1] = cum[k, 0]
-            counts[k] = 2
+            pts[single, 1] = pts[single, 0]
+            cum[single, 1] = cum[single, 0]
+            counts[single] = 2
     speed = np.array([o.speed for o in dynamic], dtype=np.float64)
     start = np.array([o.start_time for o in dynamic], dtype=np.float64)
     loop = np.array([o.loop and o._pts.shape[0] > 1 for o in dynamic], dtype=np.bool_)

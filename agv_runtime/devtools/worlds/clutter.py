@@ -114,6 +114,7 @@ def carve(cells: np.ndarray, half_width_cells: float) -> np.ndarray:
                         dist[rr, cc] = nd
                         parent[(rr, cc)] = (r, c)
                         heapq.heappush(heap, (nd, rr, cc))
+    assert end is not None  # every cell has a finite cost, so the last row is always reached
     path = [end]
     while path[-1] in parent:
         path.append(parent[path[-1]])

@@ -206,7 +206,7 @@ class PathWalk:
         return np.array([s for s in cand if self.straight(float(s), **kw)])
 
 
-def free_extent(grid: GridMap, p, direction, limit: float = 6.0, step: float = 0.01) -> float:
+def free_extent(grid: GridMap, p: np.ndarray, direction: np.ndarray, limit: float = 6.0, step: float = 0.01) -> float:
     """Distance (m) from ``p`` along unit ``direction`` to the first map obstacle cell (or the
     map's edge), at most ``limit``."""
     mask = grid.obstacle_mask(True)

@@ -152,6 +152,7 @@ def build(rng: np.random.Generator, seed: int) -> Draft:
         elif kind == "stand_walk":
             person = stand_walk(rng, grid, path, rp)
         else:
+            assert cor is not None  # doorways are drawn only in the corridor layout
             person = doorway(rng, grid, path, rp, cor, start[0], goal[0])
         if person is None:
             continue
