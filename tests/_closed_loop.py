@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.planning.hybrid import PlannerStatus
 from agv_runtime.types import Pose2D, Scan
 
 DEG = math.pi / 180.0
@@ -124,7 +125,7 @@ def run_loop(planner, world: World, pose: Pose2D, max_steps: int, angles=None, o
         cmds.append((res.command.v, res.command.omega))
         diags.append(res.diagnostics)
         stop = on_step(k, res) if on_step is not None else False
-        if res.diagnostics.status == "goal_reached" or stop:
+        if res.diagnostics.status is PlannerStatus.GOAL_REACHED or stop:
             break
         pose = unicycle(pose, res.command.v, res.command.omega, dt)
         poses.append(pose)

@@ -7,8 +7,9 @@ import json
 import math
 
 from agv_runtime.cli import main
+from agv_runtime.planning.hybrid import PlannerStatus
 from agv_runtime.runtime import tick_record
-from agv_runtime.runtime.core import GoalRequest, Pause, Resume
+from agv_runtime.runtime.core import GoalRequest, Pause, Resume, RuntimeMode
 from tests.replay_rig import record_run
 from tests.test_runtime_core import make, run
 
@@ -21,8 +22,8 @@ def test_the_robot_turns_in_place_to_the_goal_heading_before_it_counts_as_arrive
     cfg, _, core, world = make()
     goal = GoalRequest(6.0, 8.0, "test", theta=math.pi / 2, theta_tolerance=0.05)
     outs, poses = run(core, cfg, world, 500, {0: [goal]})
-    arrived = next(k for k, o in enumerate(outs) if o.mode == "arrived")
-    reached = next(k for k, o in enumerate(outs) if o.diagnostics is not None and o.diagnostics.status == "goal_reached")
+    arrived = next(k for k, o in enumerate(outs) if o.mode is RuntimeMode.ARRIVED)
+    reached = next(k for k, o in enumerate(outs) if o.diagnostics is not None and o.diagnostics.status is PlannerStatus.GOAL_REACHED)
     assert reached < arrived  # the planner got there first, then the turn
     align = outs[reached + 1:arrived]
     assert len(align) > 5 and all(o.command.v == 0.0 for o in align) and max(abs(o.command.omega) for o in align) > 0.1
@@ -37,11 +38,11 @@ def test_a_tolerance_tighter_than_the_planners_is_closed_by_a_slow_approach():
     tol = 0.05
     assert tol < cfg.planner.local.goal_tolerance
     outs, poses = run(core, cfg, world, 500, {0: [GoalRequest(6.0, 8.6, "test", tolerance=tol)]})
-    arrived = next(k for k, o in enumerate(outs) if o.mode == "arrived")
+    arrived = next(k for k, o in enumerate(outs) if o.mode is RuntimeMode.ARRIVED)
     est = outs[arrived].pose.pose
     assert math.hypot(est.x - 6.0, est.y - 8.6) <= tol
     assert math.hypot(poses[-1].x - 6.0, poses[-1].y - 8.6) <= tol + 0.03
-    reached = next(k for k, o in enumerate(outs) if o.diagnostics is not None and o.diagnostics.status == "goal_reached")
+    reached = next(k for k, o in enumerate(outs) if o.diagnostics is not None and o.diagnostics.status is PlannerStatus.GOAL_REACHED)
     assert max(abs(o.command.v) for o in outs[reached + 1:arrived]) <= 0.1 + 1e-9  # creeps
 
 
@@ -61,7 +62,7 @@ def test_pause_holds_the_wheels_and_resume_ramps_up():
     assert outs[59].command.v > 0.2
     assert all(o.command == type(o.command)(0.0, 0.0) and o.paused for o in outs[60:100])
     assert "paused" in outs[60].events and "resumed" in outs[100].events and not outs[100].paused
-    assert outs[60].goal_request is not None and outs[99].mode == "driving"  # the goal is kept
+    assert outs[60].goal_request is not None and outs[99].mode is RuntimeMode.DRIVING  # the goal is kept
     dv = cfg.robot.acc_max * cfg.control.period
     ramp = [o.command.v for o in outs[99:130]]
     assert all(b - a <= dv + 1e-12 for a, b in zip(ramp, ramp[1:])) and ramp[-1] > 0.2

@@ -11,7 +11,7 @@ import pytest
 from _closed_loop import DEG, World, polyline_plan, run_loop
 
 from agv_runtime.config import ConfigError, load_config
-from agv_runtime.planning.hybrid import HybridPlanner, ReplanRequest
+from agv_runtime.planning.hybrid import HybridPlanner, PlannerStatus, ReplanRequest
 from agv_runtime.types import STOP, Pose2D, Scan
 
 PAPER_SETS = {"kgt0.6_ksmo0.3_ksaf0.1": (0.6, 0.3, 0.1), "kgt0.5_ksmo0.2_ksaf0.3": (0.5, 0.2, 0.3)}
@@ -50,7 +50,7 @@ def full_run(kset):
 def test_closed_loop_reaches_goal_around_unknown_box(kset):
     cfg, world, run = full_run(kset)
     last = run.diagnostics[-1]
-    assert last.status == "goal_reached"
+    assert last.status is PlannerStatus.GOAL_REACHED
     end = run.poses[-1]
     assert math.hypot(end.x - 11.0, end.y - 2.5) < cfg.planner.local.goal_tolerance
     assert run.commands[-1] == (0.0, 0.0)
@@ -92,19 +92,19 @@ def test_idle_goal_reached_and_turn_in_place():
     cfg = make_cfg()
     hp = HybridPlanner(known.grid(), cfg)
     res = hp.step(_open_scan(), Pose2D(2.0, 2.5, 0.0), 0.0)
-    assert res.command == STOP and res.diagnostics.status == "idle"
+    assert res.command == STOP and res.diagnostics.status is PlannerStatus.IDLE
     # Goal straight behind a 270 deg scanner: turn in place toward it (left is as good as right).
     plan_id = hp.install_plan(polyline_plan([(2.0, 2.5), (0.8, 2.5)]))
     res = hp.step(_open_scan(0.05), Pose2D(2.0, 2.5, 0.0), 0.05)
     d = res.diagnostics
-    assert d.plan_id == plan_id and d.status == "turn_to_subgoal" and d.mode == "turn_to_subgoal"
+    assert d.plan_id == plan_id and d.status is PlannerStatus.TURN_TO_SUBGOAL and d.mode == "turn_to_subgoal"
     assert res.command.v == 0.0 and abs(res.command.omega) > 0
     assert abs(d.theta_gr) == pytest.approx(math.pi)
     # Goal reached: STOP, and it stays so.
     hp.install_plan(polyline_plan([(2.0, 2.5), (2.1, 2.5)]))
     for k in range(3):
         res = hp.step(_open_scan(0.1 + k * 0.05), Pose2D(2.0, 2.5, 0.0), 0.1 + k * 0.05)
-        assert res.command == STOP and res.diagnostics.status == "goal_reached"
+        assert res.command == STOP and res.diagnostics.status is PlannerStatus.GOAL_REACHED
 
 
 def test_diagnostics_report_every_quantity():
@@ -115,7 +115,7 @@ def test_diagnostics_report_every_quantity():
     ranges[260:281] = 1.5  # an obstacle dead ahead
     scan = Scan.from_ranges(0.0, -135 * DEG, 0.5 * DEG, ranges, range_max=20.0)
     d = hp.step(scan, Pose2D(2.0, 2.5, 0.0), 0.0).diagnostics
-    assert d.status == "tracking" and d.mode == "regions"
+    assert d.status is PlannerStatus.TRACKING and d.mode == "regions"
     assert d.r_win == 3.0 and d.subgoal_index == 1 and d.subgoal_xy == (6.0, 2.5)
     assert d.regions.shape == (2, 2) and d.region in (0, 1)
     for name in ("psi", "dr", "r_win_next", "phi_gt", "phi_saf", "phi_smo", "phi_star", "dw_rob"):
@@ -184,7 +184,7 @@ def test_blocked_aisle_asks_for_a_replan_with_recent_obstacles():
     assert isinstance(req, ReplanRequest) and req.reason in ("stall", "blocked")
     assert req.goal_xy == (11.0, 1.25)
     d = run.diagnostics[k]
-    assert d.replan_request is req and d.replan_pending and d.status == "replanning"
+    assert d.replan_request is req and d.replan_pending and d.status is PlannerStatus.REPLANNING
     pose = run.poses[k]
     assert req.start_xy == (pose.x, pose.y)
     obs = req.obstacles_xy
@@ -245,7 +245,7 @@ def test_set_goal_runs_safe_astar_and_the_loop_reaches_the_goal():
     plan = hp.set_goal(Pose2D(1.0, 2.5, 0.0), (11.0, 2.5))
     assert plan.key_point_indices[0] == 0 and plan.key_point_indices[-1] == plan.path_xy.shape[0] - 1
     run = run_loop(hp, world, Pose2D(1.0, 2.5, 0.0), 700)
-    assert run.diagnostics[-1].status == "goal_reached"
+    assert run.diagnostics[-1].status is PlannerStatus.GOAL_REACHED
     assert run.min_clearance > cfg.robot.radius
 
 

@@ -34,6 +34,7 @@ import math
 from collections import deque
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Optional
 
 import numpy as np
@@ -48,15 +49,30 @@ from agv_runtime.planning.switching import switch_subgoal
 from agv_runtime.planning.velocity import limit_acceleration
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
-# Status words of LocalDiagnostics.status.
-IDLE = "idle"
-TRACKING = "tracking"
-GOAL_REACHED = "goal_reached"
-STATUS_NO_REGION = NO_REGION
-STATUS_TURN_TO_SUBGOAL = OUTSIDE_FOV
-REPLANNING = "replanning"
-RECOVERING = "recovering"
-FAILED = "failed"
+
+class PlannerStatus(StrEnum):
+    """LocalDiagnostics.status. A StrEnum: diagnostics, logs and telemetry carry its value, and it
+    compares equal to that string."""
+
+    IDLE = "idle"
+    TRACKING = "tracking"
+    GOAL_REACHED = "goal_reached"
+    NO_REGION = NO_REGION  # no opening toward the subgoal: stop and turn
+    TURN_TO_SUBGOAL = OUTSIDE_FOV  # the subgoal is outside the scan: turn in place
+    REPLANNING = "replanning"
+    RECOVERING = "recovering"
+    FAILED = "failed"
+
+
+# The status words by their module-level names (imported elsewhere).
+IDLE = PlannerStatus.IDLE
+TRACKING = PlannerStatus.TRACKING
+GOAL_REACHED = PlannerStatus.GOAL_REACHED
+STATUS_NO_REGION = PlannerStatus.NO_REGION
+STATUS_TURN_TO_SUBGOAL = PlannerStatus.TURN_TO_SUBGOAL
+REPLANNING = PlannerStatus.REPLANNING
+RECOVERING = PlannerStatus.RECOVERING
+FAILED = PlannerStatus.FAILED
 
 # Replan reasons.
 STALL = "stall"
@@ -111,7 +127,7 @@ class LocalDiagnostics:
     """
 
     t: float
-    status: str
+    status: PlannerStatus
     mode: str = ""
     plan_id: int = 0
     subgoal_index: int = -1
@@ -359,7 +375,7 @@ class HybridPlanner:
         elif ch.kind in (REGIONS, DIRECT):
             status = TRACKING
         else:
-            status = ch.kind
+            status = PlannerStatus(ch.kind)  # no_region or turn_to_subgoal
         diag = LocalDiagnostics(
             status=status, mode=ch.kind, r_win_next=dec.r_win_next, psi=dec.psi, dr=dec.dr, region=ch.region,
             phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo, phi_star=ch.phi_star,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, Optional, Protocol, Union
 
 import numpy as np
@@ -45,6 +46,18 @@ REPLAN_START_TOLERANCE = 0.15
 
 
 # ----------------------------------------------------------------------------- commands
+
+class RuntimeMode(StrEnum):
+    """What the core is doing (:attr:`CoreOutput.mode`). A StrEnum: logs, telemetry and the CLI
+    carry its value ("idle", ...), and it compares equal to that string."""
+
+    IDLE = "idle"
+    PLANNING = "planning"  # a goal's first plan is being computed
+    DRIVING = "driving"
+    ARRIVED = "arrived"
+    RECOVERING = "recovering"  # the robust planner runs a recovery behaviour
+    FAILED = "failed"  # the planner gave the goal up
+
 @dataclass(frozen=True)
 class GoalRequest:
     """Drive to (x, y) in the map frame (m); ``source`` says who asked (config, zenoh, cli).
@@ -167,7 +180,7 @@ class TickOutput:
     diagnostics: Optional[LocalDiagnostics]
     nearest_obstacle: float
     plan_job: Optional[PlanJob] = None
-    mode: str = "idle"
+    mode: RuntimeMode = RuntimeMode.IDLE
     goal: Optional[tuple[float, float]] = None
     events: tuple[str, ...] = ()
     localization: dict[str, Any] = field(default_factory=dict)
@@ -236,7 +249,7 @@ class RuntimeCore:
         self._next_job = 0
         self._open_job: Optional[PlanJob] = None
         self._goal: Optional[tuple[float, float]] = None
-        self._mode = "idle"
+        self._mode = RuntimeMode.IDLE
         self._failure = ""
         self._now = 0.0
         self._events: list[str] = []
@@ -268,11 +281,11 @@ class RuntimeCore:
         self._open_job = None
         if outcome.plan is not None:
             self.planner.install_plan(outcome.plan, is_replan=job.reason != "goal")
-            if job.reason == "goal" or self._mode != "recovering":
-                self._mode = "driving"
+            if job.reason == "goal" or self._mode is not RuntimeMode.RECOVERING:
+                self._mode = RuntimeMode.DRIVING
             self._events.append(f"plan {outcome.job_id} installed ({job.reason})")
         elif job.reason == "goal":
-            self._mode = "idle"
+            self._mode = RuntimeMode.IDLE
             self._goal = None
             self._set_goal_request(None)
             self.planner.cancel()
@@ -318,7 +331,7 @@ class RuntimeCore:
                 self._goal = None
                 self._set_goal_request(None)
                 self._open_job = None
-                self._mode = "idle"
+                self._mode = RuntimeMode.IDLE
                 self.planner.cancel()
                 self._events.append("goal cancelled")
             elif isinstance(cmd, Pause):
@@ -362,7 +375,7 @@ class RuntimeCore:
             self._goal_pending = None
             self._goal = (g.x, g.y)
             self._set_goal_request(g)
-            self._mode = "planning"
+            self._mode = RuntimeMode.PLANNING
             plan_job = self._new_job((estimate.pose.x, estimate.pose.y), self._goal, None, "goal")
 
         diagnostics: Optional[LocalDiagnostics] = None
@@ -377,24 +390,24 @@ class RuntimeCore:
                                          REPLAN_START_TOLERANCE)
             status = diagnostics.status
             # Heading, tight tolerance, speed caps and pause act on the planner's command here.
-            reached = status == GOAL_REACHED and self._mode in ("driving", "recovering")
+            reached = status == GOAL_REACHED and self._mode in (RuntimeMode.DRIVING, RuntimeMode.RECOVERING)
             shaped, finished = self.motion.step(planner_cmd, reached, estimate.pose)
             if reached and finished:
-                self._mode = "arrived"
+                self._mode = RuntimeMode.ARRIVED
                 self._events.append(f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
-            elif status == FAILED and self._mode in ("driving", "recovering"):
-                self._mode = "failed"
+            elif status == FAILED and self._mode in (RuntimeMode.DRIVING, RuntimeMode.RECOVERING):
+                self._mode = RuntimeMode.FAILED
                 self._failure = diagnostics.failure
                 self._goal = None
                 self._set_goal_request(None)
                 self._open_job = None
                 self.planner.cancel()
                 self._events.append(f"goal failed: {diagnostics.failure}")
-            elif status == RECOVERING and self._mode == "driving":
-                self._mode = "recovering"
+            elif status == RECOVERING and self._mode is RuntimeMode.DRIVING:
+                self._mode = RuntimeMode.RECOVERING
                 self._events.append(f"recovering ({diagnostics.recovery}): {diagnostics.recovery_reason}")
-            elif status != RECOVERING and self._mode == "recovering":
-                self._mode = "driving"
+            elif status != RECOVERING and self._mode is RuntimeMode.RECOVERING:
+                self._mode = RuntimeMode.DRIVING
         else:
             shaped = planner_cmd
 
