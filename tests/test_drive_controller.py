@@ -8,7 +8,7 @@ import time
 import can
 import pytest
 
-from agv_runtime.drivers.cia402 import DriveError, EventKind, FaultKind
+from agv_runtime.drivers.cia402 import DriveError, DriveState, EventKind, FaultKind
 from agv_runtime.drivers.cia402.state_machine import State402
 from tests.drive_rig import Rig, latest, until
 
@@ -193,7 +193,7 @@ def test_cia402_rpdo_bytes_signs_and_feedback():
             assert fb.right_rad_s == pytest.approx(100 * RPM, rel=0.02)
             assert fb.left_pos_rad > 0.3 and fb.right_pos_rad > 0.3  # both roll forward
             assert fb.left_pos_rad == pytest.approx(fb.right_pos_rad, rel=0.05)
-            assert fb.state == "enabled" and fb.fault is None and fb.stamp > 0
+            assert fb.state is DriveState.ENABLED and fb.fault is None and fb.stamp > 0
             assert rig.mock.rpm(1) == pytest.approx(100, rel=0.02) and rig.mock.rpm(2) == pytest.approx(-100, rel=0.02)
             # The TPDOs the mock sent: statusword + velocity (6 bytes) and position (4 bytes).
             tp = rig.frames(0x181)[-1][1]

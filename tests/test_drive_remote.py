@@ -14,7 +14,7 @@ import pytest
 
 from agv_runtime.config import load_config
 from agv_runtime.devtools.loopback import free_port, wait_port
-from agv_runtime.drivers.cia402 import DriveController
+from agv_runtime.drivers.cia402 import DriveController, DriveState
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 
 pytest.importorskip("can_remote", reason="python-can-remote is not installed (pip install python-can-remote)")
@@ -72,7 +72,7 @@ def test_controller_drives_a_mock_in_another_process(remote_mock):
             assert fb.left_pos_rad > 0.5 and fb.right_pos_rad > 0.5
             sup.cancel()
             await ctl.stop()
-            assert ctl.state == "stopped"
+            assert ctl.state is DriveState.STOPPED
         finally:
             ctl.close()
 

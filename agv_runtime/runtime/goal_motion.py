@@ -23,6 +23,7 @@ Frames and units: map frame pose (m, rad, REP-103), body-frame command (m/s, rad
 from __future__ import annotations
 
 import math
+from enum import StrEnum
 from typing import TYPE_CHECKING, Optional
 
 from agv_runtime.types import STOP, Pose2D, VelocityCommand
@@ -37,7 +38,17 @@ TURN_GAIN = 1.5  # 1/s: turn rate per radian of heading error
 TURN_MIN = 0.08  # rad/s: smallest turn rate commanded while aligning (drive dead band)
 ALIGN_MAX = 0.6  # rad/s: top turn rate while aligning or facing the point
 
-TRACK, APPROACH, ALIGN, DONE = "track", "approach", "align", "done"
+
+class Phase(StrEnum):
+    """Where :class:`GoalMotion` is on the way to a goal."""
+
+    TRACK = "track"
+    APPROACH = "approach"
+    ALIGN = "align"
+    DONE = "done"
+
+
+TRACK, APPROACH, ALIGN, DONE = Phase.TRACK, Phase.APPROACH, Phase.ALIGN, Phase.DONE
 
 
 def wrap(a: float) -> float:

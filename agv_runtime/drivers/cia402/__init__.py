@@ -7,7 +7,7 @@ shell maps the ``can.*`` / ``drives.*`` config onto :class:`BusSettings` / :clas
 
 from agv_runtime.drivers.cia402.bus import BusOpenError, open_bus
 from agv_runtime.drivers.cia402.controller import DriveController, WheelFeedback
-from agv_runtime.drivers.cia402.events import DriveError, DriveEvent, DriveFault, EventKind, FaultKind
+from agv_runtime.drivers.cia402.events import DriveError, DriveEvent, DriveFault, DriveState, EventKind, FaultKind
 from agv_runtime.drivers.cia402.settings import BusSettings, DriveSettings
 
 __all__ = [
@@ -18,6 +18,7 @@ __all__ = [
     "DriveEvent",
     "DriveFault",
     "DriveSettings",
+    "DriveState",
     "EventKind",
     "FaultKind",
     "WheelFeedback",

@@ -37,7 +37,7 @@ import can
 
 from agv_runtime.drivers.cia402 import codec
 from agv_runtime.drivers.cia402.bus import BusOpenError
-from agv_runtime.drivers.cia402.events import DriveError, DriveEvent, DriveFault, EventKind, FaultKind
+from agv_runtime.drivers.cia402.events import DriveError, DriveEvent, DriveFault, DriveState, EventKind, FaultKind
 from agv_runtime.drivers.cia402.feedback import FeedbackDecoder
 from agv_runtime.drivers.cia402.heartbeat import HeartbeatProducer
 from agv_runtime.drivers.cia402.link import CanLink
@@ -59,15 +59,14 @@ _EVENTS_KEPT = 500
 class WheelFeedback:
     """Newest drive feedback. Wheel angular speeds (rad/s) and cumulative, wrap-free wheel angles
     (rad) at the wheel after the gear, + = the wheel moves the robot forward. ``stamp`` is the
-    receipt time (controller clock, s) of the newest TPDO. ``state`` is the controller state:
-    "idle", "starting", "enabled", "fault", "recovering", "stopping" or "stopped"."""
+    receipt time (controller clock, s) of the newest TPDO. ``state`` is the controller state."""
 
     stamp: float
     left_rad_s: float
     right_rad_s: float
     left_pos_rad: float
     right_pos_rad: float
-    state: str
+    state: DriveState
     fault: Optional[DriveFault]
 
 
@@ -103,7 +102,7 @@ class DriveController:
         self._parts = contextlib.ExitStack()
         self._nodes: list[DriveNode] = []
         self._tpdos: dict[int, tuple[DriveNode, PdoLayout]] = {}
-        self._state = "idle"
+        self._state = DriveState.IDLE
         self._fault: Optional[DriveFault] = None
         self._target = {LEFT: 0, RIGHT: 0}
         # TPDO -> wheel speeds/angles: the pure decoder replay uses too.
@@ -122,10 +121,10 @@ class DriveController:
     @property
     def healthy(self) -> bool:
         """True while every drive is in Operation enabled and no fault is latched."""
-        return self._state == "enabled" and self._fault is None and all(n.enabled for n in self._nodes)
+        return self._state is DriveState.ENABLED and self._fault is None and all(n.enabled for n in self._nodes)
 
     @property
-    def state(self) -> str:
+    def state(self) -> DriveState:
         return self._state
 
     @property
@@ -155,11 +154,11 @@ class DriveController:
 
     async def start(self) -> None:
         """Open the bus and bring every drive to Operation enabled; raises :class:`DriveError`."""
-        self._state = "starting"
+        self._state = DriveState.STARTING
         try:
             self._parts.enter_context(self._link)
         except BusOpenError as exc:
-            self._state = "idle"
+            self._state = DriveState.IDLE
             raise DriveError(str(exc)) from None
         for layout in self.profile.nodes:
             node = DriveNode.create(layout, self.settings, self._clock)
@@ -183,12 +182,12 @@ class DriveController:
                     node.enabled = False
                     with contextlib.suppress(DriveError):
                         await node.write_controlword(0x00)
-            self._state = "fault"
+            self._state = DriveState.FAULT
             raise
         now = self._clock()
         self._target = {LEFT: 0, RIGHT: 0}
         self._last_command = now
-        self._state = "enabled"
+        self._state = DriveState.ENABLED
         self._send_rpdos(now)
         self._emit(EventKind.ENABLED, "all drives in Operation enabled")
 
@@ -243,7 +242,7 @@ class DriveController:
         the loop just wakes about 25 times a second instead of 100 at T = 80 ms."""
         s = self.settings
         period = s.supervision_period
-        if self._state != "enabled" or self._fault is not None:
+        if self._state is not DriveState.ENABLED or self._fault is not None:
             return period
         due = self._last_rpdo + s.rpdo_period
         if any(self._target.values()):
@@ -270,15 +269,15 @@ class DriveController:
             self._target = {LEFT: 0, RIGHT: 0}
             self._emit(EventKind.COMMAND_TIMEOUT, f"no wheel command for {now - self._last_command:.3f} s: zero")
             self._send_rpdos(now)
-        if self._state != "idle" and now - self._last_rpdo >= s.rpdo_period:
+        if self._state is not DriveState.IDLE and now - self._last_rpdo >= s.rpdo_period:
             self._send_rpdos(now)
-        if self._state in ("enabled", "recovering") and not self._link.receiving:
+        if self._state in (DriveState.ENABLED, DriveState.RECOVERING) and not self._link.receiving:
             # A receive error ended python-can's reader (on a file-descriptor bus it goes to the
             # loop's exception handler instead; heartbeat loss catches that within ~2.5 periods).
             self._report(DriveFault(FaultKind.BUS_ERROR, None, "CAN receiver stopped", now))
         if (
             s.auto_recover
-            and self._state in ("fault", "recovering")
+            and self._state in (DriveState.FAULT, DriveState.RECOVERING)
             and any(n.fault is not None for n in self._nodes)
             and (self._recovery is None or self._recovery.done())
             and now - self._last_recovery >= s.recovery_interval
@@ -292,10 +291,10 @@ class DriveController:
         if self._recovery is not None and not self._recovery.done():
             self._recovery.cancel()
         was = self._state
-        self._state = "stopping"
+        self._state = DriveState.STOPPING
         self._target = {LEFT: 0, RIGHT: 0}
         self._send_rpdos(self._clock())
-        if was in ("enabled", "fault", "recovering"):
+        if was in (DriveState.ENABLED, DriveState.FAULT, DriveState.RECOVERING):
             end = self._clock() + self.settings.stop_timeout
             while self._clock() < end and any(abs(rpm) >= 1.0 for rpm in self._decoder.speeds_rpm()):
                 await asyncio.sleep(0.01)
@@ -309,7 +308,7 @@ class DriveController:
                 await node.disable()
             except DriveError as exc:
                 errors.append(str(exc))
-        self._state = "stopped"
+        self._state = DriveState.STOPPED
         self._emit(EventKind.STOPPED, "drives zeroed and disabled")
         if errors:
             raise DriveError("; ".join(errors))
@@ -333,20 +332,20 @@ class DriveController:
 
     async def _recover(self) -> None:
         faulted = [n for n in self._nodes if n.fault is not None]
-        self._state = "recovering"
+        self._state = DriveState.RECOVERING
         self._link.restart_receiver()  # a receive error ended python-can's reader: the bus may be back
         try:
             for node in faulted:
                 await self._bring_up(node)
         except DriveError as exc:
-            self._state = "fault"
+            self._state = DriveState.FAULT
             self._emit(EventKind.RECOVERY_FAILED, f"recovery failed: {exc}", exc.fault.node_id if exc.fault else None, exc.fault)
             return
         for node in faulted:
             node.fault = None
         self._fault = None
         self._target = {LEFT: 0, RIGHT: 0}  # never resume the old target
-        self._state = "enabled"
+        self._state = DriveState.ENABLED
         self._emit(EventKind.RECOVERED, f"drive node(s) {', '.join(str(n.node_id) for n in faulted)} re-initialised")
 
     # ------------------------------------------------------------------ transmit
@@ -458,8 +457,8 @@ class DriveController:
         if self._fault is None:
             self._fault = fault
         self._target = {LEFT: 0, RIGHT: 0}
-        if self._state in ("enabled", "recovering"):
-            self._state = "fault"
+        if self._state in (DriveState.ENABLED, DriveState.RECOVERING):
+            self._state = DriveState.FAULT
         self._last_recovery = fault.stamp
         self._emit(EventKind.FAULT, fault.message, fault.node_id, fault)
         if not self._sending_zero:

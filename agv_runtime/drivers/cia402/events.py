@@ -3,8 +3,21 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from enum import Enum
+from enum import Enum, StrEnum
 from typing import Optional
+
+
+class DriveState(StrEnum):
+    """The drive controller's state (WheelFeedback.state). A StrEnum: diagnostics, telemetry and
+    ``agv drive-jog`` print its value, and it compares equal to that string."""
+
+    IDLE = "idle"
+    STARTING = "starting"
+    ENABLED = "enabled"
+    FAULT = "fault"
+    RECOVERING = "recovering"
+    STOPPING = "stopping"
+    STOPPED = "stopped"
 
 
 class FaultKind(str, Enum):
