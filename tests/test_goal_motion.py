@@ -9,7 +9,7 @@ import math
 from agv_runtime.cli import main
 from agv_runtime.planning.hybrid import PlannerStatus
 from agv_runtime.runtime import tick_record
-from agv_runtime.runtime.core import GoalRequest, Pause, Resume, RuntimeMode
+from agv_runtime.runtime.core import CoreEventKind, GoalRequest, Pause, Resume, RuntimeMode
 from tests.replay_rig import record_run
 from tests.test_runtime_core import make, run
 
@@ -61,7 +61,8 @@ def test_pause_holds_the_wheels_and_resume_ramps_up():
     outs, poses = run(core, cfg, world, 200, {0: [GoalRequest(14.0, 8.0, "test")], 60: [Pause()], 100: [Resume()]})
     assert outs[59].command.v > 0.2
     assert all(o.command == type(o.command)(0.0, 0.0) and o.paused for o in outs[60:100])
-    assert "paused" in outs[60].events and "resumed" in outs[100].events and not outs[100].paused
+    assert [e.kind for e in outs[60].events] == [CoreEventKind.PAUSED] and not outs[100].paused
+    assert [e.kind for e in outs[100].events] == [CoreEventKind.RESUMED]
     assert outs[60].goal_request is not None and outs[99].mode is RuntimeMode.DRIVING  # the goal is kept
     dv = cfg.robot.acc_max * cfg.control.period
     ramp = [o.command.v for o in outs[99:130]]

@@ -10,6 +10,7 @@ from agv_runtime.devtools.sim.fast import CoreSettings, run_core
 from agv_runtime.devtools.sim.raycast import LidarModel
 from agv_runtime.devtools.sim.world import BoxObstacle, World
 from agv_runtime.planning.grid_map import GridMap
+from agv_runtime.runtime.core import CoreEventKind
 from agv_runtime.shipped import default_sim_config
 from agv_runtime.types import Pose2D
 
@@ -57,7 +58,7 @@ def test_a_goal_walled_in_by_unknown_obstacles_fails_with_a_reason_after_the_rec
     assert not res.summary.reached and res.end == "failed", (res.end, res.events[-5:])
     failure = res.summary.extra["failure"]
     assert "stalled 4 times" in failure or "no progress" in failure
-    recoveries = [e for _, e in res.events if e.startswith("recovering (")]
+    recoveries = [e for _, e in res.events if getattr(e, "kind", None) is CoreEventKind.RECOVERING]
     kinds = [e.split("(")[1].split(")")[0] for e in recoveries]
     # The order starts afresh after real progress (here: after crossing to the other aisle); the
     # last four, without progress between them, are the whole sequence in order.

@@ -17,7 +17,16 @@ from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, step_robot
 from agv_runtime.devtools.sim.world import BoxObstacle, World
 from agv_runtime.planning.map_io import load_map
-from agv_runtime.runtime.core import EStop, GoalRequest, Release, RuntimeCore, RuntimeMode, SetPose, TickInputs
+from agv_runtime.runtime.core import (
+    CoreEventKind,
+    EStop,
+    GoalRequest,
+    Release,
+    RuntimeCore,
+    RuntimeMode,
+    SetPose,
+    TickInputs,
+)
 from agv_runtime.types import Pose2D, Scan, WheelOdometry
 
 REPO = Path(__file__).resolve().parents[1]
@@ -61,7 +70,7 @@ def test_reaches_goal_around_unknown_box_and_is_deterministic():
     final = poses[-1]
     assert math.hypot(final.x - 14.0, final.y - 8.0) < cfg.planner.local.goal_tolerance + 0.05
     assert outs[-1].mode is RuntimeMode.ARRIVED
-    assert any("goal reached" in e for o in outs for e in o.events)
+    assert any(e.kind is CoreEventKind.GOAL_REACHED for o in outs for e in o.events)
     # The robot went around the box (it sits on the straight line y = 8).
     ys = np.array([p.y for p in poses if 7.0 < p.x < 9.0])
     assert ys.size and np.all(np.abs(ys - 8.0) > 1.0 + cfg.robot.radius - 0.3)
@@ -82,7 +91,8 @@ def test_estop_holds_until_release_and_goal_in_obstacle_is_rejected():
     # A goal inside a wall is refused with the planner's reason, and the robot stays idle.
     cfg, grid, core, world = make()
     outs, _ = run(core, cfg, world, 5, {0: [GoalRequest(0.02, 0.02)]})
-    assert any("goal rejected" in e for o in outs for e in o.events)
+    rejected = [e for o in outs for e in o.events if e.kind is CoreEventKind.GOAL_REJECTED]
+    assert rejected and rejected[0].startswith("goal rejected: ")  # the text logs carry
     assert outs[-1].mode is RuntimeMode.IDLE and outs[-1].command.v == 0.0
 
 

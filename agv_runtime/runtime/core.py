@@ -58,6 +58,40 @@ class RuntimeMode(StrEnum):
     RECOVERING = "recovering"  # the robust planner runs a recovery behaviour
     FAILED = "failed"  # the planner gave the goal up
 
+
+class CoreEventKind(StrEnum):
+    """What a :class:`CoreEvent` reports."""
+
+    PLAN_SUPERSEDED = "plan_superseded"
+    PLAN_INSTALLED = "plan_installed"
+    GOAL_REJECTED = "goal_rejected"
+    REPLAN_FAILED = "replan_failed"
+    ESTOP = "estop"
+    ESTOP_RELEASED = "estop_released"
+    GOAL_CANCELLED = "goal_cancelled"
+    PAUSED = "paused"
+    RESUMED = "resumed"
+    GOAL_REACHED = "goal_reached"
+    GOAL_FAILED = "goal_failed"
+    RECOVERING = "recovering"
+    POSE_SET = "pose_set"
+
+
+class CoreEvent(str):
+    """One entry of :attr:`CoreOutput.events`. It is the event's text (what the log line, the tick
+    record, telemetry and ``agv sim`` carry, unchanged), with ``kind`` saying what happened, so
+    code matches on the kind instead of the wording. Decoded logs hold the plain text."""
+
+    kind: CoreEventKind
+
+    def __new__(cls, kind: CoreEventKind, text: str) -> CoreEvent:
+        event = super().__new__(cls, text)
+        event.kind = kind
+        return event
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled with its kind (worker processes)
+        return CoreEvent, (self.kind, str(self))
+
 @dataclass(frozen=True)
 class GoalRequest:
     """Drive to (x, y) in the map frame (m); ``source`` says who asked (config, zenoh, cli).
@@ -182,7 +216,7 @@ class TickOutput:
     plan_job: Optional[PlanJob] = None
     mode: RuntimeMode = RuntimeMode.IDLE
     goal: Optional[tuple[float, float]] = None
-    events: tuple[str, ...] = ()
+    events: tuple[CoreEvent, ...] = ()
     localization: dict[str, Any] = field(default_factory=dict)
     # The accepted goal command being driven to (the object given in TickInputs.commands), and
     # whether a Pause holds the wheels.
@@ -252,7 +286,7 @@ class RuntimeCore:
         self._mode = RuntimeMode.IDLE
         self._failure = ""
         self._now = 0.0
-        self._events: list[str] = []
+        self._events: list[CoreEvent] = []
         x, y, th = cfg.mission.initial_pose
         self._reset_pending: Optional[SetPose] = SetPose(Pose2D(float(x), float(y), float(th)), rough=False)
         self._goal_pending: Optional[GoalRequest] = None
@@ -276,25 +310,25 @@ class RuntimeCore:
         """Hand a finished job back (between ticks). Stale jobs (superseded) are ignored."""
         job = self._open_job
         if job is None or outcome.job_id != job.job_id:
-            self._events.append(f"plan {outcome.job_id} ignored (superseded)")
+            self._event(CoreEventKind.PLAN_SUPERSEDED, f"plan {outcome.job_id} ignored (superseded)")
             return
         self._open_job = None
         if outcome.plan is not None:
             self.planner.install_plan(outcome.plan, is_replan=job.reason != "goal")
             if job.reason == "goal" or self._mode is not RuntimeMode.RECOVERING:
                 self._mode = RuntimeMode.DRIVING
-            self._events.append(f"plan {outcome.job_id} installed ({job.reason})")
+            self._event(CoreEventKind.PLAN_INSTALLED, f"plan {outcome.job_id} installed ({job.reason})")
         elif job.reason == "goal":
             self._mode = RuntimeMode.IDLE
             self._goal = None
             self._set_goal_request(None)
             self.planner.cancel()
             self._failure = f"goal rejected: {outcome.error}"
-            self._events.append(f"goal rejected: {outcome.error}")
+            self._event(CoreEventKind.GOAL_REJECTED, f"goal rejected: {outcome.error}")
         else:
             # A failed replan keeps the current plan; the local planner keeps dodging.
             self.planner.replan_failed(self._now)
-            self._events.append(f"replan failed: {outcome.error}")
+            self._event(CoreEventKind.REPLAN_FAILED, f"replan failed: {outcome.error}")
 
     @property
     def open_job(self) -> Optional[PlanJob]:
@@ -320,10 +354,10 @@ class RuntimeCore:
                 self._failure = ""
             elif isinstance(cmd, EStop):
                 estop = True
-                self._events.append(f"e-stop: {cmd.reason or 'command'}")
+                self._event(CoreEventKind.ESTOP, f"e-stop: {cmd.reason or 'command'}")
             elif isinstance(cmd, Release):
                 release = True
-                self._events.append("e-stop released")
+                self._event(CoreEventKind.ESTOP_RELEASED, "e-stop released")
             elif isinstance(cmd, SetPose):
                 self._reset_pending = cmd
             elif isinstance(cmd, CancelGoal):
@@ -333,15 +367,15 @@ class RuntimeCore:
                 self._open_job = None
                 self._mode = RuntimeMode.IDLE
                 self.planner.cancel()
-                self._events.append("goal cancelled")
+                self._event(CoreEventKind.GOAL_CANCELLED, "goal cancelled")
             elif isinstance(cmd, Pause):
                 if not self.motion.paused:
                     self.motion.pause()
-                    self._events.append("paused")
+                    self._event(CoreEventKind.PAUSED, "paused")
             elif isinstance(cmd, Resume):
                 if self.motion.paused:
                     self.motion.resume()
-                    self._events.append("resumed")
+                    self._event(CoreEventKind.RESUMED, "resumed")
 
         # Pose: reset (at the first odometry, so the estimator's clock starts there), then
         # odometry, then the scan.
@@ -394,7 +428,8 @@ class RuntimeCore:
             shaped, finished = self.motion.step(planner_cmd, reached, estimate.pose)
             if reached and finished:
                 self._mode = RuntimeMode.ARRIVED
-                self._events.append(f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
+                self._event(CoreEventKind.GOAL_REACHED,
+                            f"goal reached at ({self._goal[0]:.2f}, {self._goal[1]:.2f})" if self._goal else "goal reached")
             elif status == FAILED and self._mode in (RuntimeMode.DRIVING, RuntimeMode.RECOVERING):
                 self._mode = RuntimeMode.FAILED
                 self._failure = diagnostics.failure
@@ -402,10 +437,10 @@ class RuntimeCore:
                 self._set_goal_request(None)
                 self._open_job = None
                 self.planner.cancel()
-                self._events.append(f"goal failed: {diagnostics.failure}")
+                self._event(CoreEventKind.GOAL_FAILED, f"goal failed: {diagnostics.failure}")
             elif status == RECOVERING and self._mode is RuntimeMode.DRIVING:
                 self._mode = RuntimeMode.RECOVERING
-                self._events.append(f"recovering ({diagnostics.recovery}): {diagnostics.recovery_reason}")
+                self._event(CoreEventKind.RECOVERING, f"recovering ({diagnostics.recovery}): {diagnostics.recovery_reason}")
             elif status != RECOVERING and self._mode is RuntimeMode.RECOVERING:
                 self._mode = RuntimeMode.DRIVING
         else:
@@ -460,6 +495,9 @@ class RuntimeCore:
         )
 
     # ------------------------------------------------------------------ helpers
+    def _event(self, kind: CoreEventKind, text: str) -> None:
+        self._events.append(CoreEvent(kind, text))
+
     def _new_job(self, start_xy: Sequence[float], goal_xy: Sequence[float], obstacles_xy: Optional[np.ndarray],
                  reason: str, start_tolerance: float = 0.0) -> PlanJob:
         self._next_job += 1
@@ -493,4 +531,4 @@ class RuntimeCore:
             self._tracks = ()
             self._moving_beams = None
         self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)
-        self._events.append(f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")
+        self._event(CoreEventKind.POSE_SET, f"pose set to ({cmd.pose.x:.2f}, {cmd.pose.y:.2f}, {cmd.pose.theta:.3f})")
