@@ -45,8 +45,7 @@ PREDICT_SPEED = 0.25
 REPLAN_START_TOLERANCE = 0.15
 
 
-# ----------------------------------------------------------------------------- commands
-
+# --------------------------------------------------------------------------- modes and events
 class RuntimeMode(StrEnum):
     """What the core is doing (:attr:`CoreOutput.mode`). A StrEnum: logs, telemetry and the CLI
     carry its value ("idle", ...), and it compares equal to that string."""
@@ -92,6 +91,8 @@ class CoreEvent(str):
     def __reduce__(self) -> tuple[Any, ...]:  # pickled with its kind (worker processes)
         return CoreEvent, (self.kind, str(self))
 
+
+# ----------------------------------------------------------------------------- commands
 @dataclass(frozen=True)
 class GoalRequest:
     """Drive to (x, y) in the map frame (m); ``source`` says who asked (config, zenoh, cli).
