@@ -139,3 +139,42 @@ def test_same_inputs_same_choice():
     people = np.array([[3.0, 1.0, -0.5, -0.2, 0.25]])
     inp = MotionInputs(Pose2D(0.0, 0.0, 0.1), 0.2, 0.1, pts, people, straight_path(), 2.0, VelocityCommand(0.3, 0.0))
     assert sel.select(inp) == sel.select(inp)
+
+
+def _walker(x, y, vx, vy, a, b, speed, r=0.25, half=0.05):
+    """A people row with a walkway a -> b (see MotionInputs)."""
+    return [x, y, vx, vy, r, a[0], a[1], b[0], b[1], half, speed]
+
+
+def test_the_robot_never_stands_in_a_walkway_a_pacing_person_turns_round_in():
+    # Someone paces across the path 1.2 m ahead (walkway y -1.5 .. 1.5 at x = 1.2) and has just
+    # stopped at its far end (speed 0): a constant-velocity prediction sees a still person 1.5 m
+    # aside; their walkway says they walk back across the path. Standing 0.9 m short of the
+    # line is fine; standing on it is not.
+    sel = selector()
+    people = np.array([_walker(1.2, 1.5, 0.0, 0.0, (1.2, -1.5), (1.2, 1.5), 0.6)])
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, np.zeros((0, 2)), people, straight_path(), 2.5,
+                       VelocityCommand(0.5, 0.0))
+    assert sel.evaluate(inp, STOP).admissible == 1  # waiting before the line
+    on_line = MotionInputs(Pose2D(1.2, 0.0, 0.0), 0.0, 0.0, np.zeros((0, 2)), people, straight_path(1.2), 2.5,
+                           VelocityCommand(0.5, 0.0))
+    assert sel.evaluate(on_line, STOP).admissible == 0  # never waiting on it
+    # Without the walkway the same still person is no reason not to stand there.
+    plain = MotionInputs(Pose2D(1.2, 0.0, 0.0), 0.0, 0.0, np.zeros((0, 2)), people[:, :5], straight_path(1.2), 2.5,
+                         VelocityCommand(0.5, 0.0))
+    assert sel.evaluate(plain, STOP).admissible == 1
+    # On the line, the person walking back reaches the robot within the hard time anyway.
+    assert sel.evaluate(on_line, STOP).people_ttc < CFG.planner.motion.people_hard_time
+
+
+def test_a_walker_going_away_lets_the_robot_cross_behind_them():
+    # The pacer walks away from the path (at y = 0.8, going +y to the walkway's end at 3 m):
+    # turning back takes them past 2 x 2.2 m, so crossing now is fine; walking towards the path
+    # from the same place, it is not.
+    sel = selector()
+    away = np.array([_walker(1.5, 0.9, 0.0, 0.6, (1.5, -3.0), (1.5, 3.0), 0.6)])
+    towards = np.array([_walker(1.5, 0.9, 0.0, -0.6, (1.5, -3.0), (1.5, 3.0), 0.6)])
+    go = VelocityCommand(0.5, 0.0)
+    for people, ok in ((away, 1), (towards, 0)):
+        inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, np.zeros((0, 2)), people, straight_path(), 2.5, go)
+        assert sel.evaluate(inp, go).admissible == ok

@@ -183,6 +183,28 @@ def test_a_track_coasts_behind_a_pillar_and_keeps_its_id():
     assert math.hypot(after.x - p[0], after.y - p[1]) < 0.1
 
 
+def test_a_person_walking_into_the_blind_zone_behind_the_robot_is_carried_on():
+    # The robot stands at (10, 6) facing +x; the LMS111 sees 270 degrees, not the 90 behind.
+    # A person walks past it on y = 5 towards -x and on into the blind zone: the track is
+    # carried on there (predicted) for blind_coast, not dropped after max_coast.
+    person = DynamicObstacle(0.22, ((14.0, 5.0), (2.0, 5.0)), 0.8)
+    world = World(hall(), dynamic=(person,))
+    robot = lambda t: Pose2D(10.0, 6.0, 0.0)  # noqa: E731
+    for blind, kept in ((CFG.blind_coast, True), (CFG.max_coast, False)):
+        cfg = TrackingConfig(blind_coast=blind)
+        _, outs = run(world, robot, 10.0, cfg=cfg)
+        # 3 s after the person entered the blind zone (bearing beyond -135 deg: x < 9) at 0.8 m/s.
+        at = [o for o in outs if abs(person.position(o.stamp)[0] - 6.6) < 0.04]
+        assert at, "the walk reaches the blind zone"
+        tracks = [tr for tr in at[0].tracks if tr.confirmed]
+        assert bool(tracks) == kept
+        if kept:
+            p = person.position(at[0].stamp)
+            # predicted behind the robot, near where they walk (the view at the edge of the field
+            # of view is partial, so the velocity is rough)
+            assert tracks[0].x < 9.0 and math.hypot(tracks[0].x - p[0], tracks[0].y - p[1]) < 1.0
+
+
 @pytest.mark.parametrize("mount_yaw", [0.0, math.pi])  # beam angles -2.36..2.36 or 0.79..5.50 rad
 def test_a_track_the_lidar_sees_through_is_dropped_at_once(mount_yaw):
     model = LidarModel.lms111(noise_std=0.012, mount=Pose2D(0.0, 0.0, mount_yaw))

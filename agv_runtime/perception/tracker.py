@@ -46,7 +46,7 @@ NCOL = 31
 
 # Indices of the tracker's parameters in the vector handed to the kernels.
 (_CONFIRM, _TENTATIVE, _MAX_MISSES, _MAX_COAST, _MOVING_SPEED, _MOVING_TIME, _MOVING_DISTANCE, _STILL_SPEED,
- _STILL_TIME, _RADIUS_W, _MAX_RANGE, _INIT_V) = range(12)
+ _STILL_TIME, _RADIUS_W, _MAX_RANGE, _INIT_V, _BLIND_COAST) = range(13)
 
 _NO_MATCH = 1e9
 
@@ -133,6 +133,21 @@ def _sigma(sigma, occluded, cluster_radius, track_radius):  # pragma: no cover -
         r = max(cluster_radius, track_radius)
         return math.sqrt(sigma * sigma + r * r)
     return sigma
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _out_of_view(row, x0, y0, cth, sth, angle_min, inc, n_beams):  # pragma: no cover - compiled
+    """True when the track's centre lies outside the scanner's field of view (the angles its
+    beams cover, one beam's width of slack at each edge)."""
+    dx = row[X] - x0
+    dy = row[X + 1] - y0
+    lx = cth * dx + sth * dy
+    ly = -sth * dx + cth * dy
+    d = (math.atan2(ly, lx) - angle_min) % (2.0 * math.pi)
+    if inc < 0.0 and d > 0.0:
+        d -= 2.0 * math.pi
+    b = d / inc
+    return b < -1.0 or b > n_beams
 
 
 @njit(nogil=True, cache=True, inline="always")
@@ -228,7 +243,13 @@ def _commit(st, n, rows, cols, cxy, crad, cocc, sigma, t, prm, scan_r, scan_vali
         if not matched[r]:
             row[MISSES] += 1.0
         misses = row[MISSES]
-        dead = misses >= prm[_MAX_MISSES] or t - row[LAST] >= prm[_MAX_COAST]
+        if row[HITS] >= confirm and _out_of_view(row, pose[0], pose[1], cth, sth, angle_min, inc,
+                                                  scan_r.shape[0]):
+            # Behind the scanner's field of view no scan can see a person: a confirmed track
+            # is carried on (predicted) for blind_coast, so who walks up behind is not forgotten.
+            dead = t - row[LAST] >= prm[_BLIND_COAST]
+        else:
+            dead = misses >= prm[_MAX_MISSES] or t - row[LAST] >= prm[_MAX_COAST]
         if not dead and misses >= prm[_TENTATIVE]:
             quick = row[HITS] < confirm
             if not quick:
@@ -331,12 +352,13 @@ class Tracker:
     def __init__(self, cfg, explainers: Sequence[StaticExplainer] = ()):
         self.cfg = cfg
         self.explainers = tuple(explainers)
-        self._prm = np.zeros(12)
+        self._prm = np.zeros(13)
         self._prm[[_CONFIRM, _TENTATIVE, _MAX_MISSES, _MAX_COAST, _MOVING_SPEED, _MOVING_TIME, _MOVING_DISTANCE,
                    _STILL_SPEED, _STILL_TIME, _RADIUS_W, _MAX_RANGE, _INIT_V]] = (
             cfg.confirm_hits, cfg.tentative_misses, cfg.max_misses, cfg.max_coast, cfg.moving_speed,
             cfg.moving_time, cfg.moving_distance, cfg.still_speed, cfg.still_time, cfg.radius_smoothing,
             cfg.max_range, cfg.init_speed_std)
+        self._prm[_BLIND_COAST] = cfg.blind_coast
         self._st = np.zeros((int(cfg.max_tracks), NCOL))
         self._trig_key: Optional[tuple] = None
         self._next_id = 1

@@ -42,6 +42,7 @@ from agv_runtime.planning.adaptive_window import AdaptiveWindowPlanner, LocalDec
 from agv_runtime.planning.direction import DIRECT, NO_REGION, OUTSIDE_FOV, REGIONS
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.obstacle_memory import ObstacleMemory
+from agv_runtime.planning.motion import people_rows
 from agv_runtime.planning.robust import NO_PERCEPTION, Perception, RobustLayer
 from agv_runtime.planning.switching import switch_subgoal
 from agv_runtime.planning.velocity import limit_acceleration
@@ -309,7 +310,7 @@ class HybridPlanner:
             perc = perception or NO_PERCEPTION
             # Where a moving person is, nothing static is: forget what was marked there before the
             # tracker knew them (their beams clear but do not mark from now on).
-            for x, y, _, _, r in np.asarray(perc.people, dtype=np.float64).reshape(-1, 5):
+            for x, y, _, _, r in people_rows(perc.people)[:, :5]:
                 self.memory.clear_disk(float(x), float(y), float(r) + PERSON_CLEAR)
             self.memory.update(scan, pose, perc.moving_beams)
         tr = self._track
@@ -377,7 +378,7 @@ class HybridPlanner:
         extra = dict(mode=ch.kind, r_win_next=dec.r_win_next, psi=dec.psi, dr=dec.dr, region=ch.region,
                      phi_t=ch.phi_t, phi_gt=ch.phi_gt, phi_saf=ch.phi_saf, phi_smo=ch.phi_smo,
                      phi_star=ch.phi_star, dw_rob=dec.dw_rob, raw_command=dec.command, motion=out.motion,
-                     admissible=out.admissible, people=int(np.asarray(perception.people).reshape(-1, 5).shape[0]),
+                     admissible=out.admissible, people=int(people_rows(perception.people).shape[0]),
                      people_ttc=out.people_ttc, recovery=out.recovery, recovery_reason=out.recovery_reason,
                      remaining=out.remaining)
         if out.failed:

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, Optional
 
 import numpy as np
 from numba import njit
@@ -45,6 +46,10 @@ _EPS_KAPPA = 1e-6
 CREEP_SPEED = 0.05
 # The speed limit looks this far (m) past the stretch the robot cannot avoid driving.
 NEAR_EXTRA = 0.3
+# A person faster than this (m/s) along their walkway goes that way; slower, either way.
+WALK_DIRECTION_SPEED = 0.2
+# A walker turning round at the end of their walkway stops about this long (s).
+WALK_TURN_TIME = 0.5
 # A carrot pulled in to stay in sight is never nearer than this along the path (m).
 MIN_CARROT = 0.3
 
@@ -220,6 +225,39 @@ def _arc_at(kappa, s):
     return math.sin(th) / kappa, (1.0 - math.cos(th)) / kappa, th
 
 
+
+@njit(nogil=True, cache=True)
+def _walkway_gap(ppl, j, x, y, t):  # pragma: no cover - compiled
+    """Distance (m) from (x, y) to where on person j's walkway the person can be at time t (s),
+    less the person's radius and the band's half-width (robot frame, see _evaluate_kernel).
+
+    Walking the way they go (direction +1/-1 along the axis) at up to the walkway's speed, they
+    are between here and here + speed x t, turning back at the walkway's end; standing or
+    stepping about (direction 0) they may go either way."""
+    ax, ay, ux, uy, length, sp = ppl[j, 5], ppl[j, 6], ppl[j, 7], ppl[j, 8], ppl[j, 9], ppl[j, 10]
+    reach = ppl[j, 12] * t
+    d = ppl[j, 13]
+    turn = ppl[j, 12] * WALK_TURN_TIME  # what a turn at the end costs, as distance
+    if d > 0.0:
+        to_end = length - sp
+        if reach <= to_end:
+            lo, hi = sp, sp + reach
+        else:
+            back = max(reach - to_end - turn, 0.0)
+            lo, hi = max(0.0, min(sp, length - back)), length
+    elif d < 0.0:
+        if reach <= sp:
+            lo, hi = sp - reach, sp
+        else:
+            back = max(reach - sp - turn, 0.0)
+            lo, hi = 0.0, min(length, max(sp, back))
+    else:
+        lo, hi = max(0.0, sp - reach), min(length, sp + reach)
+    s = (x - ax) * ux + (y - ay) * uy
+    sc = min(max(s, lo), hi)
+    return math.sqrt((x - ax - ux * sc) ** 2 + (y - ay - uy * sc) ** 2) - ppl[j, 4] - ppl[j, 11]
+
+
 @njit(nogil=True, cache=True)
 def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, times, prm, path_x, path_y,
                      carrot_x, carrot_y, final, ppl, weights, nom_v, nom_w):
@@ -232,9 +270,14 @@ def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, tim
     final sentinel, so each point's geometry is worked out once per arc, not once per speed.
     ``prm``: [radius, margin_min, margin_per_speed, acc, dec, alpha, reaction_time,
     clearance_soft, creep, near_extra, people_margin, people_growth, v_max, omega_max, horizon,
-    carrot_distance, contact_margin, stop_margin]. ``ppl`` (J, 5): people [x, y, vx, vy, r]. ``weights``: [carrot, path,
-    heading, clearance, speed, people, nominal (already scaled), reverse].
-    Returns (static_ok, static_t, contact, people_ttc, cost)."""
+    carrot_distance, contact_margin, stop_margin, walkway_stop_time]. ``ppl`` (J, 14): people
+    [x, y, vx, vy, r, ax, ay, ux, uy, L, sp, hw, vl, d]: position, velocity and radius, and the
+    walkway (start a, unit axis u, length L, the person's place sp along it, half-width hw, speed
+    vl, direction d = +1/-1/0; vl = 0: none). ``weights``: [carrot, path, heading, clearance, speed, people, nominal
+    (already scaled), reverse].
+    Returns (static_ok, static_t, contact, people_ttc, walk_stop, cost); walk_stop (s): for a
+    motion that ends standing, the first time a person's walkway reach covers where it stands
+    (inf: never within walkway_stop_time)."""
     radius, m0, mk, acc, dec, alpha, react, soft_max, creep, near_extra = (
         prm[0], prm[1], prm[2], prm[3], prm[4], prm[5], prm[6], prm[7], prm[8], prm[9])
     p_margin, p_growth, v_max, w_max, horizon, carrot_d = prm[10], prm[11], prm[12], prm[13], prm[14], prm[15]
@@ -251,7 +294,9 @@ def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, tim
     static_t = np.empty(c, dtype=np.float64)
     contact = np.empty(c, dtype=np.float64)
     people_ttc = np.empty(c, dtype=np.float64)
+    walk_stop = np.full(c, math.inf)
     cost = np.empty(c, dtype=np.float64)
+    walk_t = prm[18]
     reach0 = radius + prm[16]
     cap = radius + soft_max
     cap2 = cap * cap
@@ -425,12 +470,29 @@ def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, tim
                     qx = ppl[j, 0] + ppl[j, 2] * t
                     qy = ppl[j, 1] + ppl[j, 3] * t
                     gap = math.sqrt((rx - qx) ** 2 + (ry - qy) ** 2) - radius - ppl[j, 4] - p_growth * t
+                    if ppl[j, 12] > 0.0:
+                        gw = _walkway_gap(ppl, j, rx, ry, t) - radius - p_growth * t
+                        if gw < gap:
+                            gap = gw
                     if gap < p_margin and t < ttc:
                         ttc = t
                     if gap < 1.0:
                         ppl_cost += (1.0 - gap) * wt
         people_ttc[a] = ttc
         ppl_cost /= k
+        # A motion that ends standing must not stand where a person walks (within walk_t).
+        ends_standing = u1 <= creep + 1e-9 or free_s < lengths[a] - 1e-9
+        if ends_standing and jn > 0:
+            for j in range(jn):
+                if ppl[j, 12] <= 0.0:
+                    continue
+                te = 0.0
+                while te <= walk_t + 1e-9:
+                    if _walkway_gap(ppl, j, ex_, ey_, te) - radius < p_margin:
+                        if te < walk_stop[a]:
+                            walk_stop[a] = te
+                        break
+                    te += 0.25
         # ---- cost
         L = max(carrot_d, 1e-3)
         if final:
@@ -454,7 +516,7 @@ def _evaluate_kernel(px, py, cand_v, cand_w, kappas, directions, groups, v0, tim
         cost[a] = (weights[0] * d_carrot + weights[1] * d_path + weights[2] * head + weights[3] * clear_pen
                    + weights[4] * speed + weights[5] * ppl_cost + weights[6] * nominal
                    + (weights[7] if reverse else 0.0))
-    return static_ok, static_t, contact, people_ttc, cost
+    return static_ok, static_t, contact, people_ttc, walk_stop, cost
 
 
 def speed_profile(u0: float, u1: float, acc: float, dec: float, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -510,6 +572,7 @@ class _Evaluation:
     static_t: np.ndarray
     contact: np.ndarray
     people_ttc: np.ndarray
+    walk_stop: np.ndarray
 
 
 @dataclass(frozen=True, eq=False)
@@ -517,8 +580,10 @@ class MotionInputs:
     """One period's view for :meth:`MotionSelector.select`.
 
     ``pose``: map-frame pose; ``v0``, ``omega0``: the current (last commanded) velocity;
-    ``points_xy`` (P, 2): static obstacle points, map frame; ``people`` (K, 5): moving tracks as
-    [x, y, vx, vy, radius] (map frame, m, m/s); ``path_xy`` (N, 2): the global path ahead of the
+    ``points_xy`` (P, 2): static obstacle points, map frame; ``people`` (K, 11): tracked people as
+    [x, y, vx, vy, radius, ax, ay, bx, by, half_width, walk_speed] (map frame, m, m/s): position,
+    velocity, radius and their walkway a -> b (walk_speed 0: none; see
+    :mod:`agv_runtime.perception.walkways`; K x 5 rows are people without one); ``path_xy`` (N, 2): the global path ahead of the
     robot (first point near it), ``carrot_distance``: how far along it the carrot lies (m);
     ``nominal``: the paper's command; ``v_cap``: a speed limit (goal braking, safety fields).
     """
@@ -541,8 +606,11 @@ class MotionSelector:
     (m/s), omega_max (rad/s), acc_max (m/s^2), alpha_max (rad/s^2)."""
 
     def __init__(self, cfg: MotionConfig, radius: float, v_max: float, omega_max: float, acc_max: float,
-                 alpha_max: float):
+                 alpha_max: float, contact_margin: Optional[float] = None):
         self.cfg = cfg
+        # The contact margin the kernel keeps: at least the config's, and more where the safety
+        # fields are wider at creep speed (a motion the protective field would stop is no motion).
+        self.contact_margin = float(cfg.contact_margin if contact_margin is None else contact_margin)
         self.radius = float(radius)
         self.v_max = float(v_max)
         self.omega_max = float(omega_max)
@@ -607,7 +675,8 @@ class MotionSelector:
                 kind = "candidate"
         else:
             # Nothing admissible: the motion whose first trouble is latest, then the cheapest.
-            trouble = np.minimum(np.where(ev.static_ok, math.inf, ev.static_t), ev.people_ttc)
+            trouble = np.minimum(np.minimum(np.where(ev.static_ok, math.inf, ev.static_t), ev.people_ttc),
+                                 ev.walk_stop)
             pool = np.flatnonzero(trouble >= trouble.max() - 1e-9)
             idx = int(pool[np.argmin(cost[pool])])
             kind = "escape"
@@ -661,7 +730,7 @@ class MotionSelector:
         # the cost never lures the robot across a corner the path goes round.
         last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
         last = min(max(last, 0), sub.shape[0] - 1)
-        q = _visible_index(px, py, sx, sy, last, self.radius + cfg.contact_margin)
+        q = _visible_index(px, py, sx, sy, last, self.radius + self.contact_margin)
         if q < last:
             q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
             final = False
@@ -671,16 +740,32 @@ class MotionSelector:
             (cx,), (cy,) = to_robot(np.array([_point_at(path, cum, carrot_d)]))
         else:
             cx, cy = 0.0, 0.0
-        ppl = np.asarray(inp.people, dtype=np.float64).reshape(-1, 5)
-        if ppl.shape[0]:
-            qx, qy = to_robot(ppl[:, :2])
-            vx = c * ppl[:, 2] + sn * ppl[:, 3]
-            vy = -sn * ppl[:, 2] + c * ppl[:, 3]
-            ppl = np.stack([qx, qy, vx, vy, ppl[:, 4]], axis=1)
+        rows = people_rows(inp.people)
+        ppl = np.zeros((rows.shape[0], 14), dtype=np.float64)
+        if rows.shape[0]:
+            qx, qy = to_robot(rows[:, :2])
+            ppl[:, 0], ppl[:, 1] = qx, qy
+            ppl[:, 2] = c * rows[:, 2] + sn * rows[:, 3]
+            ppl[:, 3] = -sn * rows[:, 2] + c * rows[:, 3]
+            ppl[:, 4] = rows[:, 4]
+            walk = rows[:, 10] > 0.0
+            if walk.any():
+                ax, ay = to_robot(rows[:, 5:7])
+                bx, by = to_robot(rows[:, 7:9])
+                length = np.hypot(bx - ax, by - ay)
+                ok_len = walk & (length > 1e-6)
+                safe = np.where(ok_len, length, 1.0)
+                ux, uy = (bx - ax) / safe, (by - ay) / safe
+                sp = np.clip((qx - ax) * ux + (qy - ay) * uy, 0.0, length)
+                ppl[:, 5], ppl[:, 6], ppl[:, 7], ppl[:, 8] = ax, ay, ux, uy
+                ppl[:, 9], ppl[:, 10], ppl[:, 11] = length, sp, rows[:, 9]
+                ppl[:, 12] = np.where(ok_len, rows[:, 10], 0.0)
+                along = ppl[:, 2] * ux + ppl[:, 3] * uy
+                ppl[:, 13] = np.where(np.abs(along) >= WALK_DIRECTION_SPEED, np.sign(along), 0.0)
         prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
                         self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
                         cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
-                        carrot_d, cfg.contact_margin, cfg.stop_margin])
+                        carrot_d, self.contact_margin, cfg.stop_margin, cfg.walkway_stop_time])
         weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed, cfg.w_people,
                             cfg.w_nominal * inp.nominal_weight, cfg.w_reverse])
         # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
@@ -692,13 +777,13 @@ class MotionSelector:
         directions = np.where(cand_v < 0.0, -1.0, np.where(moving, 1.0, 1.0 if v0 >= 0.0 else -1.0))
         change = (kappas[1:] != kappas[:-1]) | (directions[1:] != directions[:-1])
         groups = np.concatenate([[0], np.flatnonzero(change) + 1, [cand_v.size]]).astype(np.int64)
-        static_ok, static_t, contact, people_ttc, cost = _evaluate_kernel(
+        static_ok, static_t, contact, people_ttc, walk_stop, cost = _evaluate_kernel(
             px, py, np.ascontiguousarray(cand_v, dtype=np.float64), np.ascontiguousarray(cand_w, dtype=np.float64),
             np.ascontiguousarray(kappas), np.ascontiguousarray(directions), groups, v0, self.times, prm,
             np.ascontiguousarray(sx), np.ascontiguousarray(sy), float(cx), float(cy), final,
             np.ascontiguousarray(ppl), weights, float(nom_v), float(nom_w))
-        ok = static_ok & (people_ttc > cfg.people_hard_time)
-        return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc)
+        ok = static_ok & (people_ttc > cfg.people_hard_time) & ~np.isfinite(walk_stop)
+        return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc, walk_stop)
 
 
 def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float]:
@@ -710,3 +795,20 @@ def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float
     span = cum[k + 1] - cum[k]
     f = (s - cum[k]) / span if span > 0 else 0.0
     return float(path[k, 0] + f * (path[k + 1, 0] - path[k, 0])), float(path[k, 1] + f * (path[k + 1, 1] - path[k, 1]))
+
+
+PEOPLE_COLUMNS = 11
+
+
+def people_rows(people: Any) -> np.ndarray:
+    """``people`` as (K, 11) rows (see :class:`MotionInputs`); K x 5 rows get no walkway."""
+    arr = np.asarray(people, dtype=np.float64)
+    if arr.size == 0:
+        return np.zeros((0, PEOPLE_COLUMNS), dtype=np.float64)
+    if arr.ndim == 1:
+        arr = arr.reshape(1, -1)
+    if arr.shape[1] == PEOPLE_COLUMNS:
+        return arr
+    out = np.zeros((arr.shape[0], PEOPLE_COLUMNS), dtype=np.float64)
+    out[:, :5] = arr[:, :5]
+    return out

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from agv_runtime.planning.grid_map import GridMap
-from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelector
+from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelector, people_rows
 from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
 from agv_runtime.planning.velocity import goal_braking_speed
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
@@ -48,17 +48,57 @@ MEMORY_REPLAN_CELLS = 8
 STATIC_REACH = 4.0
 
 
+# m: the motions keep this much more than the protective field's lateral margin at creep speed.
+FIELD_CONTACT_SLACK = 0.005
+ALONG_COS = 0.7  # |cos| between a person's walk and the path above which they walk along it
+ALONG_MIN_SPEED = 0.2  # m/s: slower, a person's walkway tells which way they walk
+LANE_SWEEP_TIME = 4.0  # s: how far ahead a person's walk blocks a lane (see RobustLayer._lane_gap)
+LANE_GAP_HYSTERESIS = 0.1  # m: with no lane clear, a lane this much farther from people replaces the current
+
+
+def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Which people (bool per row) walk along the path ``base`` (left ``normals``): their
+    velocity, or their walkway's axis when they are slow, within ALONG_COS of the path's
+    direction at the path point nearest to them."""
+    if people.shape[0] == 0 or base.shape[0] == 0:
+        return np.zeros(people.shape[0], dtype=bool)
+    near = np.argmin(np.hypot(base[:, 0][None, :] - people[:, 0][:, None],
+                              base[:, 1][None, :] - people[:, 1][:, None]), axis=1)
+    tx, ty = normals[near, 1], -normals[near, 0]  # tangent = normal turned right
+    vx, vy = people[:, 2], people[:, 3]
+    speed = np.hypot(vx, vy)
+    ux, uy = people[:, 7] - people[:, 5], people[:, 8] - people[:, 6]
+    length = np.hypot(ux, uy)
+    walking = speed >= ALONG_MIN_SPEED
+    dx = np.where(walking, vx, ux)
+    dy = np.where(walking, vy, uy)
+    norm = np.where(walking, speed, length)
+    cos = np.abs(dx * tx + dy * ty) / np.maximum(norm, 1e-9)
+    return (norm > 1e-9) & (cos >= ALONG_COS)
+
+
+def _point_segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(N, J) distances (m) from points (N, 2) to the segments a[j] -> b[j] ((J, 2) each)."""
+    ab = b - a
+    L2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
+    rel = pts[:, None, :] - a[None, :, :]
+    f = np.clip((rel * ab[None, :, :]).sum(axis=2) / L2[None, :], 0.0, 1.0)
+    closest = a[None, :, :] + f[:, :, None] * ab[None, :, :]
+    return np.hypot(pts[:, None, 0] - closest[:, :, 0], pts[:, None, 1] - closest[:, :, 1])
+
+
 @dataclass(frozen=True, eq=False)
 class Perception:
-    """What perception hands the planner for one period: ``people`` (K, 5) moving tracks as
-    [x, y, vx, vy, radius] (map frame, m, m/s); ``moving_beams`` (bool per beam of the scan):
+    """What perception hands the planner for one period: ``people`` (K, 11) tracked people as
+    [x, y, vx, vy, radius, ax, ay, bx, by, half_width, walk_speed] (map frame, m, m/s; their
+    walkway a -> b, walk_speed 0: none; K x 5 rows: no walkways); ``moving_beams`` (bool per beam of the scan):
     returns of those people, which are not static obstacles."""
 
     people: np.ndarray
     moving_beams: Optional[np.ndarray] = None
 
 
-NO_PERCEPTION = Perception(np.zeros((0, 5), dtype=np.float64))
+NO_PERCEPTION = Perception(np.zeros((0, 11), dtype=np.float64))
 
 
 @dataclass(frozen=True)
@@ -132,7 +172,12 @@ class RobustLayer:
         self.memory = memory
         r = cfg.robot
         self.radius = float(r.radius)
-        self.motion = MotionSelector(cfg.planner.motion, r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max)
+        contact = cfg.planner.motion.contact_margin
+        fields = cfg.safety.fields
+        if fields.enabled and fields.lateral_margins:
+            contact = max(contact, float(fields.lateral_margins[0]) + FIELD_CONTACT_SLACK)
+        self.motion = MotionSelector(cfg.planner.motion, r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max,
+                                     contact_margin=contact)
         self.recovery = RecoveryManager(cfg.planner.recovery)
         self.rcfg = cfg.planner.recovery
         self._faces = _FaceIndex(grid, boundary_points(grid, cfg.planner.global_.unknown_is_obstacle))
@@ -181,7 +226,7 @@ class RobustLayer:
         cfg = self.cfg
         self._record_trail(pose)
         remaining = self._advance(pose)
-        people = np.asarray(perception.people, dtype=np.float64).reshape(-1, 5)
+        people = people_rows(perception.people)
         points = self.static_points(scan, pose, perception.moving_beams)
         v_cap = goal_braking_speed(dist_goal, cfg.planner.local.goal_tolerance, cfg.robot.acc_max) \
             if cfg.planner.local.goal_braking else math.inf
@@ -353,14 +398,27 @@ class RobustLayer:
             return
         step = max(1, int(round(0.2 / max(self.grid.resolution, 1e-3))))
         base, normals = ahead[::step], self._normals(ahead)[::step]
+        # Lanes are for people who walk along the path (towards the robot or with it); one who
+        # crosses it is waited for by the motion layer, whichever lane the robot is in.
+        people = people[_along_path(people, base, normals)]
+        if people.shape[0] == 0:
+            if t - self._lane_since >= mc.lane_hold:
+                self.lane = 0.0
+            return
         seg = np.hypot(*np.diff(np.vstack([[pose.x, pose.y], base]), axis=0).T)
         times = np.cumsum(seg) / max(0.8 * self.cfg.robot.v_max, 1e-3)
         ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg[1:])]) / 1.0, 0.0, 1.0)[:, None]
         tree = cKDTree(points) if points.shape[0] else None
-        free = [o for o in offsets
-                if self._lane_free(base + o * ramp * normals, o, times, people, tree)]
+        gaps = {o: self._lane_gap(base + o * ramp * normals, o, times, people, tree) for o in offsets}
+        free = [o for o in offsets if gaps[o] >= mc.lane_clearance]
         if not free:
-            return  # no lane is clear: keep the current one, the motion layer yields
+            # No lane is clear: the one that keeps farthest from people, when it is clearly
+            # better than the current one (the motion layer yields on whichever it is).
+            best = max(offsets, key=lambda o: gaps[o])
+            if gaps[best] > -math.inf and gaps[best] > gaps.get(self.lane, -math.inf) + LANE_GAP_HYSTERESIS:
+                self.lane = best
+                self._lane_since = t
+            return
         if self.lane in free:
             # A clear lane is kept unless a preferred one has been clear long enough.
             if offsets.index(free[0]) < offsets.index(self.lane) if self.lane in offsets else True:
@@ -371,17 +429,27 @@ class RobustLayer:
         self.lane = free[0]
         self._lane_since = t
 
-    def _lane_free(self, lane: np.ndarray, offset: float, times: np.ndarray, people: np.ndarray,
-                   tree: Optional[cKDTree]) -> bool:
-        """No person is predicted within ``lane_clearance`` of the robot driving the lane (points
-        reached at ``times`` s), and a lane beside the path stays clear of the map and memory."""
-        mc = self.cfg.planner.motion
+    def _lane_gap(self, lane: np.ndarray, offset: float, times: np.ndarray, people: np.ndarray,
+                  tree: Optional[cKDTree]) -> float:
+        """The smallest gap (m) between the robot driving the lane (points reached at ``times``
+        s) and a person: their predicted disk then, where they will walk in the next
+        LANE_SWEEP_TIME s, and their walkway; -inf for a lane beside the path that does not stay
+        clear of the map and memory."""
         if offset != 0.0 and not self._lane_clear_of_static(lane, tree):
-            return False
+            return -math.inf
         qx = people[:, 0][None, :] + people[:, 2][None, :] * times[:, None]
         qy = people[:, 1][None, :] + people[:, 3][None, :] * times[:, None]
-        gap = np.hypot(lane[:, 0][:, None] - qx, lane[:, 1][:, None] - qy) - self.radius - people[:, 4][None, :]
-        return not bool((gap < mc.lane_clearance).any())
+        gap = np.hypot(lane[:, 0][:, None] - qx, lane[:, 1][:, None] - qy) - people[:, 4][None, :]
+        # The robot's own speed is no promise of when it gets somewhere: where a person will
+        # walk soon, and where they have been walking, is no lane to wait or meet them in.
+        sweep = min(float(times[-1]) if times.size else 0.0, LANE_SWEEP_TIME)
+        ends = people[:, :2] + people[:, 2:4] * sweep
+        d = np.minimum(gap, _point_segment_distance(lane, people[:, :2], ends) - people[:, 4][None, :])
+        walk = people[:, 10] > 0.0
+        if walk.any():
+            dw = _point_segment_distance(lane, people[walk, 5:7], people[walk, 7:9])
+            d[:, walk] = np.minimum(d[:, walk], dw - people[walk, 4][None, :] - people[walk, 9][None, :])
+        return float(d.min()) - self.radius if d.size else math.inf
 
     def _lane_clear_of_static(self, lane: np.ndarray, tree: Optional[cKDTree]) -> bool:
         need = self.radius + self.cfg.planner.motion.lane_wall_clearance

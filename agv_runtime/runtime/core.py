@@ -28,6 +28,7 @@ from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySuper
 from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
 from agv_runtime.localization.localizer import make_pose_estimator
 from agv_runtime.perception import Track, make_tracker, pose_at
+from agv_runtime.perception.walkways import WalkwayMemory, no_walkway
 from agv_runtime.planning.global_planner import GlobalPlan, GlobalPlanner, PlanningError
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.hybrid import FAILED, GOAL_REACHED, RECOVERING, HybridPlanner, LocalDiagnostics, StepResult
@@ -227,6 +228,8 @@ class RuntimeCore:
         self._odom_prev: Optional[WheelOdometry] = None
         self.measured = STOP
         self.tracker = make_tracker(cfg, grid)  # None when perception.tracking is off
+        mcfg = cfg.planner.motion
+        self.walkways = WalkwayMemory(mcfg.walkway_memory, mcfg.walkway_min_length)
         self._tracks: tuple[Track, ...] = ()
         self._moving_beams: Optional[np.ndarray] = None
         self.scan_period = 1.0 / cfg.lidar.frequency
@@ -354,6 +357,7 @@ class RuntimeCore:
             tracked = self.tracker.update(inp.scan, at_scan, inp.scan.stamp)
             self._tracks = tracked.tracks
             self._moving_beams = tracked.beam_mask(moving_only=True)
+            self.walkways.update(self._tracks, inp.scan.stamp)
         perception = self._perception(now)
 
         plan_job: Optional[PlanJob] = None
@@ -456,17 +460,23 @@ class RuntimeCore:
 
     def _perception(self, now: float) -> Perception:
         """The people the planner yields to: confirmed tracks that move (or already go faster
-        than PREDICT_SPEED while the tracker still weighs its moving flag), carried on from their
-        scan's instant to ``now`` at their velocity; and the beams of moving tracks, which are not
+        than PREDICT_SPEED while the tracker still weighs its moving flag) or that have a walkway
+        (someone pausing where they pace), carried on from their scan's instant to ``now`` at
+        their velocity, with their walkways; and the beams of moving tracks, which are not
         static obstacles."""
         rows = []
+        use_walkways = self.cfg.planner.motion.walkway_stop_time > 0.0
         for tr in self._tracks:
-            if tr.confirmed and (tr.moving or tr.speed > PREDICT_SPEED):
+            if not tr.confirmed:
+                continue
+            walk = self.walkways.walkway(tr.id) if use_walkways else None
+            if tr.moving or tr.speed > PREDICT_SPEED or walk is not None:
                 dt = max(now - tr.stamp, 0.0)
-                rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius))
+                lane = walk.row() if walk is not None else no_walkway()
+                rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius, *lane))
         if not rows and self._moving_beams is None:
             return NO_PERCEPTION
-        people = np.array(rows, dtype=np.float64).reshape(-1, 5)
+        people = np.array(rows, dtype=np.float64).reshape(-1, 11)
         return Perception(people, self._moving_beams)
 
     def _set_goal_request(self, goal: Optional[GoalRequest]) -> None:
@@ -476,6 +486,7 @@ class RuntimeCore:
     def _reset(self, cmd: SetPose, odom: WheelOdometry) -> None:
         if self.tracker is not None:  # map-frame tracks do not survive a pose jump
             self.tracker.reset()
+            self.walkways.reset()
             self._tracks = ()
             self._moving_beams = None
         self.estimator.reset(cmd.pose, odom.stamp, rough=cmd.rough)

@@ -59,6 +59,10 @@ class TrackingConfig:
         15, ge=1, doc="a confirmed, occluded track coasts through at most this many consecutive missed scans"
     )
     max_coast: float = spec(1.2, gt=0.0, doc="a track is deleted after this long without an update (s)")
+    blind_coast: float = spec(
+        4.0, gt=0.0, doc="a confirmed track outside the scanner's field of view (behind the robot) is carried on, "
+        "predicted, this long without an update (s)"
+    )
     moving_speed: float = spec(
         0.15, gt=0.0, doc="a track becomes moving once its speed stays above this for moving_time (m/s)"
     )

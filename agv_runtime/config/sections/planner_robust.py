@@ -81,6 +81,14 @@ class MotionConfig:
     people_margin: float = spec(0.15, ge=0.0, doc="clearance (m) kept from a tracked person's predicted disk")
     people_hard_time: float = spec(2.0, gt=0.0, doc="a predicted contact sooner than this (s) rules a motion out")
     people_growth: float = spec(0.1, ge=0.0, doc="a predicted person's disk grows by this (m/s) with lookahead")
+    walkway_memory: float = spec(
+        8.0, gt=0.0, doc="a tracked person's walkway is the line their positions of the last this many seconds cover"
+    )
+    walkway_min_length: float = spec(1.0, gt=0.0, doc="positions spanning less than this (m) make no walkway")
+    walkway_stop_time: float = spec(
+        5.0, ge=0.0, doc="a motion never ends standing where a person, walking their walkway either way, can be "
+        "within this (s); 0 = no walkways at all (constant-velocity predictions only)"
+    )
     carrot_min: float = spec(0.8, gt=0.0, doc="the carrot on the path is at least this far ahead (m)")
     carrot_max: float = spec(2.5, gt=0.0, doc="and at most this far (m); in between: the adaptive window r_win")
     w_carrot: float = spec(1.0, ge=0.0, doc="weight: distance of the rollout's end to the carrot")
