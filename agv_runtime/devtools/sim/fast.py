@@ -497,10 +497,10 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     reached = end == "reached"
     if end == "time_limit" and not failure and times:
         # Not a silent stall: say what the runtime was doing when the time ran out.
-        d = out.diagnostics
+        diag = out.diagnostics
         doing = _mode_name(out.mode)
-        if d is not None and getattr(d, "recovery", ""):
-            doing += f" ({d.recovery}: {d.recovery_reason})" if d.recovery_reason else f" ({d.recovery})"
+        if diag is not None and diag.recovery:
+            doing += f" ({diag.recovery}: {diag.recovery_reason})" if diag.recovery_reason else f" ({diag.recovery})"
         failure = f"time limit while {doing}"
     end_t = goal_times[-1] if reached else (contact[0] if contact is not None and end == "collision" else times[-1])
     ms = np.asarray(tick_ms) if tick_ms else np.zeros(1)
