@@ -274,6 +274,7 @@ class RuntimeApp:
         c = self.counters
         counters = {"telegrams": c.telegrams, "can_rx": c.can_rx, "can_tx": c.can_tx,
                     "plans_started": c.plans_started, "plans_delivered": c.plans_delivered,
+                    "plans_superseded": c.plans_superseded,
                     "replans": c.replans, "stop_events": c.stop_events, "commands": c.commands,
                     "drive_start_attempts": c.drive_start_attempts, "watchdog_pings": c.watchdog_pings}
         stats = self.stats.snapshot()
@@ -281,11 +282,18 @@ class RuntimeApp:
         mode = None if self.last_output is None else self.last_output.mode
         fields = None if self.last_output is None else self.last_output.safety.fields
         vda = None if self.vda5050 is None else self.vda5050.status()
+        tel = self.telemetry
+        telemetry = None if tel is None else {
+            "accepted": tel.accepted, "rejected": tel.rejected, "refusals_held_back": tel.refusals.suppressed_total,
+            "commands_queued": 0 if tel.commands is None else tel.commands.qsize(),
+            "commands_in_flight": tel.commands_in_flight, "outbox_dropped": tel.outbox_dropped,
+            "publish_errors": tel.publish_errors}
 
         def build() -> dict:
             return {"loop": stats.summary(), "lidar": lidar_stats, "drives": drives,
                     "recorder": None if recorder is None else recorder.as_dict(),
-                    "counters": counters, "mode": mode, "vda5050": vda, "fields": fields_fields(fields)}
+                    "counters": counters, "mode": mode, "vda5050": vda, "fields": fields_fields(fields),
+                    "telemetry": telemetry}
 
         return build
 

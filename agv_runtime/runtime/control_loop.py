@@ -25,8 +25,42 @@ from agv_runtime.runtime.core import CoreCommand, PlanJob, PlanOutcome, RuntimeC
 from agv_runtime.runtime.devices import Devices
 from agv_runtime.runtime.loop_timing import TickScheduler, TickTiming, TimingStats, sleep_until
 from agv_runtime.runtime.parts import CommandSource, RuntimeCounters, TickFacts, TickSink
+from agv_runtime.runtime.wall_clock import WallClockWatch
 
 log = logging.getLogger("agv.runtime")
+
+
+class EventLog:
+    """The core's event lines into the log (INFO), with repeats held back: a line identical to
+    one logged less than ``window`` s ago is counted, and the next time it is logged it says
+    how many were held back. A command flood (a thousand e-stops a second, goals each
+    superseding the last) then costs a few lines, not one per command. At most ``kept``
+    distinct lines are remembered (the oldest forgotten first)."""
+
+    def __init__(self, logger: logging.Logger, clock: Callable[[], float], window: float = 5.0, kept: int = 64):
+        self._log = logger
+        self._clock = clock
+        self.window = window
+        self.kept = kept
+        self._seen: dict[str, list] = {}  # text -> [logged at, held back since]
+        self.held_back = 0
+
+    def info(self, text: str) -> None:
+        now = self._clock()
+        entry = self._seen.get(text)
+        if entry is not None and now - entry[0] < self.window:
+            entry[1] += 1
+            self.held_back += 1
+            return
+        held = 0 if entry is None else entry[1]
+        self._seen.pop(text, None)
+        self._seen[text] = [now, 0]
+        if len(self._seen) > self.kept:
+            del self._seen[next(iter(self._seen))]
+        if held:
+            self._log.info("%s (and %d more like it in the last %.0f s)", text, held, now - entry[0])
+        else:
+            self._log.info("%s", text)
 
 
 @dataclass(frozen=True)
@@ -64,6 +98,12 @@ class ControlLoop:
         self._prev_timing: Optional[TickTiming] = None
         self._last_scan_seq = -2
         self._was_allowed = False  # a stop event is a stop of a robot that was allowed to drive
+        # Ticks, timeouts and replay run on the monotonic clock; a wall-clock step (NTP) is only
+        # noticed and recorded (/log line, /health, telemetry), never acted on.
+        self._wall = WallClockWatch(clock, threshold=cfg.control.wall_clock_step_threshold)
+        self._plan_running = False
+        self._plan_waiting: Optional[PlanJob] = None
+        self._events = EventLog(log, clock)
 
     async def __aenter__(self) -> "ControlLoop":
         self._executor = concurrent.futures.ThreadPoolExecutor(max_workers=1, thread_name_prefix="agv-plan")
@@ -149,7 +189,7 @@ class ControlLoop:
                     "scan_age_ms": None if scan_age is None else scan_age * 1e3,
                     "overruns": self.stats.overruns, "overrun_streak": sched.overrun_streak, "tick": self.tick_index}
         for e in out.events:
-            log.info("%s", e)
+            self._events.info(e)
         if self._was_allowed and not out.safety.allowed:
             self._counters.stop_events += 1
         self._was_allowed = out.safety.allowed
@@ -158,24 +198,42 @@ class ControlLoop:
             delivered=delivered, installed_plan=installed, plan_path=self.plan_path, can_rx_seq=drives.rx_seq,
             wheel_feedback=fb, drive_state=None if drives.controller is None else drives.controller.state,
             loop=loop_fig, overrun_streak=sched.overrun_streak, devices_alive=devices.alive,
+            drive_fault=drives.fault_summary(), wall_clock=self._wall.check(),
         )
 
     def _start_plan(self, job: PlanJob) -> None:
-        loop = asyncio.get_running_loop()
-        self._counters.plans_started += 1
+        """Run ``job`` on the planning thread; while one runs, ``job`` waits, replacing a job
+        that was waiting: the core only installs its newest job (older ones are superseded), so
+        a burst of goals (a command flood) costs one plan in flight and one waiting, never a
+        growing backlog on the worker."""
         if job.reason != "goal":
             self._counters.replans += 1
+        if self._plan_running:
+            if self._plan_waiting is not None:
+                self._counters.plans_superseded += 1
+            self._plan_waiting = job
+            return
+        self._submit_plan(job)
+
+    def _submit_plan(self, job: PlanJob) -> None:
+        loop = asyncio.get_running_loop()
+        self._counters.plans_started += 1
+        self._plan_running = True
         fut = loop.run_in_executor(self._executor, self._core.compute_plan, job)
 
         def done(f: asyncio.Future) -> None:
+            self._plan_running = False
             if f.cancelled():
                 return
             exc = f.exception()
             if exc is not None:  # compute_plan never raises PlanningError; anything else is a bug
                 log.error("plan job %d failed: %s: %s", job.job_id, type(exc).__name__, exc)
                 self._ready_plans.append(PlanOutcome(job.job_id, None, str(exc), type(exc).__name__))
-                return
-            self._ready_plans.append(f.result())
+            else:
+                self._ready_plans.append(f.result())
+            waiting, self._plan_waiting = self._plan_waiting, None
+            if waiting is not None:
+                self._submit_plan(waiting)
 
         fut.add_done_callback(done)
 

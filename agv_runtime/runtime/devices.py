@@ -94,6 +94,8 @@ class DriveDevice:
         self._tx_seq = -1
         self._odom_seq = -1
         self._odom_stamp: Optional[float] = None
+        self._fault_seen: Any = None
+        self._fault_dict: Optional[dict] = None
 
     @property
     def healthy(self) -> bool:
@@ -121,6 +123,18 @@ class DriveDevice:
 
     def feedback(self) -> Optional[WheelFeedback]:
         return None if self.controller is None else self.controller.feedback()
+
+    def fault_summary(self) -> Optional[dict]:
+        """The latched drive fault as ``{"kind", "node", "message"}`` (None when there is none):
+        the detail behind the ``drive_fault`` stop reason in /health and the Zenoh state. The
+        dict is rebuilt only when the fault changes (it is handed out every tick)."""
+        ctl = self.controller
+        fault = None if ctl is None else ctl.fault
+        if fault is not self._fault_seen:
+            self._fault_seen = fault
+            self._fault_dict = None if fault is None else {"kind": fault.kind.value, "node": fault.node_id,
+                                                           "message": fault.message}
+        return self._fault_dict
 
     def odometry(self, fb: Optional[WheelFeedback]) -> tuple[Optional[WheelOdometry], int]:
         """Cumulative wheel travel from feedback ``fb`` and its seq (one per new TPDO stamp)."""

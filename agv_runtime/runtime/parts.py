@@ -58,6 +58,8 @@ class TickFacts:
     loop: dict
     overrun_streak: int
     devices_alive: bool
+    drive_fault: Optional[dict] = None
+    wall_clock: Optional[dict] = None
 
 
 class CommandSource(Protocol):
@@ -85,6 +87,7 @@ class RuntimeCounters:
     can_tx: int = 0
     plans_started: int = 0
     plans_delivered: int = 0
+    plans_superseded: int = 0  # waiting plan jobs replaced by a newer one before they ran
     drive_start_attempts: int = 0
     commands: int = 0
     watchdog_pings: int = 0

@@ -107,6 +107,9 @@ class RecorderBridge:
             self._fb_stamp_recorded = fb.stamp
             rec.record_wheel_feedback(fb)
         rec.record_health(out.safety, t, extra={"loop": tick.loop, "mode": out.mode, "drives": tick.drive_state,
+                                                # why drive_fault holds the wheels (bus-off, a rebooted drive...)
+                                                "drive_fault": tick.drive_fault,
+                                                "wall_clock": tick.wall_clock,
                                                 "lidar_connected": inp.lidar_connected,
                                                 "recorder_dropped": rec.dropped,
                                                 # state, pauses (a full disk, a write error)

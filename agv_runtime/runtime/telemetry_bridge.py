@@ -107,7 +107,8 @@ class TelemetryBridge:
         out = tick.output
         goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
         # The payloads are built on the publisher thread; the tick hands over immutable values.
-        tel.publish_state(functools.partial(_state_body, tel.robot_id, out, time.time(), tick.loop))
+        tel.publish_state(functools.partial(_state_body, tel.robot_id, out, time.time(), tick.loop,
+                                            tick.drive_state, tick.drive_fault, tick.wall_clock))
         if tick.new_scan:
             tel.publish_scan(tick.inputs.scan)
         if tick.plan_path is not None:
@@ -121,7 +122,8 @@ class TelemetryBridge:
             self.telemetry.kick()
 
 
-def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict) -> dict:
+def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict, drive_state: Optional[str] = None,
+                drive_fault: Optional[dict] = None, wall_clock: Optional[dict] = None) -> dict:
     """The ``agv/<id>/state`` payload of one tick (run on the telemetry publisher thread)."""
     d = out.diagnostics
     goal = None if out.goal is None else (out.goal[0], out.goal[1], None)
@@ -134,7 +136,10 @@ def _state_body(robot_id: str, out: TickOutput, wall_time: float, loop_fig: dict
              # the robust profile's recovery (rotate, backup...) and why, and why a goal failed
              "recovery": None if d is None else (d.recovery or None),
              "recovery_reason": None if d is None else (d.recovery_reason or None),
-             "failure": None if d is None else (d.failure or None)}
+             "failure": None if d is None else (d.failure or None),
+             # the drive controller's state and latched fault (the detail behind drive_fault)
+             "drives": {"state": drive_state, "fault": drive_fault},
+             "wall_clock": wall_clock}
     if out.pose is None:
         state = state_payload(robot_id, out.now, wall_time, Pose2D(0.0, 0.0, 0.0), out.command, out.mode,
                               health_fields(out.safety), None, goal, None, extra)

@@ -53,6 +53,7 @@ from agv_runtime.telemetry.commands import (
     parse_goal,
     parse_stop,
 )
+from agv_runtime.telemetry.refusals import RefusalThrottle
 from agv_runtime.telemetry.session_config import session_config
 
 _log = logging.getLogger(__name__)
@@ -121,6 +122,12 @@ class Telemetry:
         self.publish_errors = 0
         self.accepted = 0
         self.rejected = 0
+        # A flooding peer: refusals are logged and answered at a bounded rate (refusals.py), and
+        # at most command_queue_size commands wait for the loop, queued or still in flight to
+        # it (each in-flight one is a callback on the loop's ready queue).
+        self.refusals = RefusalThrottle(_log)
+        self._in_flight = 0
+        self._flight_lock = threading.Lock()
 
     # ---- lifecycle -------------------------------------------------------------------------
     def open(self, loop: Optional[asyncio.AbstractEventLoop] = None) -> "Telemetry":
@@ -216,7 +223,9 @@ class Telemetry:
 
     # ---- publishing (from the loop; never raises) ----------------------------------------------
     def kick(self) -> None:
-        """Wake the publisher thread now (with ``wake_per_message=False``)."""
+        """Wake the publisher thread now (with ``wake_per_message=False``); also logs the
+        summary of refusals held back (once per tick from the loop)."""
+        self.refusals.flush(self._clock())
         if self._outbox:
             self._wake.set()
 
@@ -335,15 +344,33 @@ class Telemetry:
             loop, queue = self._loop, self.commands
             if loop is None or queue is None or loop.is_closed():
                 raise CommandRejected("no control loop is running")
-            loop.call_soon_threadsafe(self._enqueue, name, cmd, data)
+            with self._flight_lock:
+                # qsize() from this thread is a benign race (a deque's length): at worst one
+                # command more is refused or handed to the loop, which checks again.
+                if queue.qsize() + self._in_flight >= self.cfg.command_queue_size:
+                    raise CommandRejected("command queue full")
+                self._in_flight += 1
+            try:
+                loop.call_soon_threadsafe(self._enqueue, name, cmd, data)
+            except RuntimeError:
+                with self._flight_lock:
+                    self._in_flight -= 1
+                raise
         except CommandRejected as exc:
             self._reject(name, exc.reason, data, now)
         except RuntimeError:  # the loop closed between the check and the call
             self._reject(name, "no control loop is running", data, now)
 
+    @property
+    def commands_in_flight(self) -> int:
+        """Accepted by a Zenoh callback, not yet in :attr:`commands` (bounded by the queue size)."""
+        return self._in_flight
+
     def _enqueue(self, name: str, cmd: Command, data: bytes) -> None:
         """On the event loop thread."""
         assert self.commands is not None
+        with self._flight_lock:
+            self._in_flight -= 1
         try:
             self.commands.put_nowait(cmd)
         except asyncio.QueueFull:
@@ -359,7 +386,8 @@ class Telemetry:
         self._put("cmd/accepted", body)
 
     def _reject(self, name: str, reason: str, data: bytes, now: float) -> None:
-        self.rejected += 1
-        _log.info("refused %s command: %s", name, reason)
+        self.rejected += 1  # from Zenoh threads and the loop: a statistic, races cost a count
+        if not self.refusals.note(name, reason, now):
+            return  # beyond the burst of this window: counted, not logged nor answered
         self._put("cmd/rejected", {"robot_id": self.robot_id, "command": name, "reason": reason, "stamp": now,
                                    "time": self._wall(), "payload": data[:200].decode("utf-8", "replace")})

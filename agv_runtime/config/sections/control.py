@@ -34,6 +34,11 @@ class ControlConfig:
     stop_timeout: float = spec(
         1.5, gt=0.0, le=10.0, doc="SIGTERM/SIGINT: time allowed for wheels zero+disabled, LiDAR stop, MCAP finish (s)"
     )
+    wall_clock_step_threshold: float = spec(
+        1.0, gt=0.0, le=3600.0,
+        doc="a change of wall clock minus monotonic clock beyond this between two ticks (an NTP step, "
+            "date -s) is logged and counted in /health (s); ticks and timeouts never use the wall clock",
+    )
 
     def validate(self) -> None:
         if self.phase_lag >= self.period:

@@ -68,6 +68,7 @@ class MockNode:
     sdo_requests: int = 0
     rpdos: int = 0
     bad_pdos: int = 0
+    boots: int = 0  # boot-up frames sent (power-on, reboot, NMT reset)
 
     def get(self, index: int, sub: int = 0) -> int:
         return self.od[(index, sub)].value
@@ -117,6 +118,7 @@ class MockDrive:
         self._notifier: Optional[can.Notifier] = None
         self._thread: Optional[threading.Thread] = None
         self._running = threading.Event()
+        self._rebooting: dict[int, float] = {}  # node id -> clock time its boot completes
         self.sent: list[tuple[int, bytes]] = []  # bounded log of transmitted frames (tests)
 
     @classmethod
@@ -247,9 +249,45 @@ class MockDrive:
                 fresh = self._new_node(nid)
                 for a_new, a_old in zip(fresh.axes, old.axes):
                     a_new.position = a_old.position  # the encoder does not jump
+                fresh.boots = old.boots
                 self._refresh(fresh)
                 self.nodes[nid] = fresh
                 self._boot(fresh, self.clock())
+
+    def reboot(self, node: Optional[int] = None, boot_time: float = 0.5) -> None:
+        """Reboot as a real CiA 402 drive does (a brown-out, a watchdog reset, a firmware
+        restart): from now the node is off the bus and its power stage is off (the motor
+        coasts down, 0x60FF is lost); after ``boot_time`` s (its firmware start-up) it sends the
+        boot-up frame (0x700+id, data 0x00) and comes up in Pre-operational / Switch on
+        disabled with factory defaults (0x1017, PDO mapping, 0x2000/0x6007 and modes of
+        operation as shipped: nothing the master wrote survives, none was stored with 0x1010),
+        heartbeats with state 0x7F, and waits for a full re-init. The encoder count is kept."""
+        with self._lock:
+            due = self.clock() + max(0.0, boot_time)
+            for n in self._select(node):
+                n.silent = True  # neither sends nor receives while it boots
+                n.state = State402.NOT_READY_TO_SWITCH_ON
+                self._rebooting[n.node_id] = due
+
+    @property
+    def rebooting(self) -> bool:
+        with self._lock:
+            return bool(self._rebooting)
+
+    def _finish_reboots(self, now: float) -> None:
+        for nid, due in list(self._rebooting.items()):
+            if now < due:
+                continue
+            del self._rebooting[nid]
+            old = self.nodes[nid]
+            fresh = self._new_node(nid)
+            for a_new, a_old in zip(fresh.axes, old.axes):
+                a_new.position = a_old.position
+                a_new.rpm = a_old.rpm  # still coasting
+            fresh.boots = old.boots
+            self._refresh(fresh)
+            self.nodes[nid] = fresh
+            self._boot(fresh, now)
 
     # ------------------------------------------------------------------ inspection (tests)
     def state(self, node: Optional[int] = None) -> State402:
@@ -308,6 +346,7 @@ class MockDrive:
             fresh = self._new_node(n.node_id)
             for a_new, a_old in zip(fresh.axes, n.axes):
                 a_new.position = a_old.position
+            fresh.boots = n.boots
             self.nodes[n.node_id] = fresh
             self._boot(fresh, now)
         elif cmd == codec.NmtCommand.RESET_COMMUNICATION:
@@ -317,6 +356,7 @@ class MockDrive:
             self._boot(n, now)
 
     def _boot(self, n: MockNode, now: float) -> None:
+        n.boots += 1
         n.nmt = codec.NmtState.BOOT_UP
         self._send_frame(n, *codec.heartbeat_frame(n.node_id, codec.NmtState.BOOT_UP))
         n.nmt = codec.NmtState.PRE_OPERATIONAL
@@ -486,6 +526,8 @@ class MockDrive:
         with self._lock:
             dt = 0.0 if self._last_tick is None else max(0.0, now - self._last_tick)
             self._last_tick = now
+            if self._rebooting:
+                self._finish_reboots(now)
             for n in list(self.nodes.values()):
                 self._watchdog(n, now)
                 self._physics(n, dt)

@@ -442,8 +442,14 @@ class DriveController:
         if info.severe:
             kind = FaultKind.BUS_OFF if info.bus_off else FaultKind.BUS_ERROR
             self._report(DriveFault(kind, None, f"CAN {info.text}", t, msg.arbitration_id))
-        else:
-            self._emit(EventKind.BUS_WARNING, f"CAN {info.text}")
+            return
+        self._emit(EventKind.BUS_WARNING, f"CAN {info.text}")
+        if info.restarted and self._fault is not None and self._fault.kind in (FaultKind.BUS_OFF, FaultKind.BUS_ERROR):
+            # SocketCAN's restart-ms (or `ip link set can0 type can restart`) brought the
+            # controller back: the bus is usable now, re-initialise at the next supervision
+            # step instead of waiting out recovery_interval.
+            log.info("CAN controller restarted after %s: re-initialising the drives", self._fault.message)
+            self._last_recovery = -float("inf")
 
     # ------------------------------------------------------------------ faults
     def _report(self, fault: DriveFault) -> None:
