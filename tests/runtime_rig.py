@@ -50,8 +50,9 @@ class AppRig:
     """``async with AppRig(tmp_path, *sets) as rig``: mocks up, the app running; ``rig.reports``
     holds every TickReport; ``rig.zenoh_port`` is the app's Zenoh endpoint."""
 
-    def __init__(self, log_dir: Path, *sets: str, env: dict | None = None, source=None):
+    def __init__(self, log_dir: Path, *sets: str, env: dict | None = None, source=None, can_bus=None):
         self.log_dir = Path(log_dir)
+        self.can_bus = can_bus  # None, or channel -> the app's open python-can bus (e.g. a FlakyBus)
         self.sets = list(sets)
         self.env = env or {}
         self.source = source or room_profile(left=2.0, right=2.0, front=6.0, back=1.5)
@@ -69,7 +70,9 @@ class AppRig:
             "recorder.fsync=false", "telemetry.robot_id=t1", *FAST_DRIVES, *self.sets])
         self.mock_bus = can.Bus(interface="virtual", channel=self.channel)
         self.drive = MockDrive.from_config(self.mock_bus, self.cfg.drives, own_bus=True).start()
-        self.app = RuntimeApp(self.cfg, observer=self.reports.append, install_signals=False, env=self.env)
+        self.app_bus = None if self.can_bus is None else self.can_bus(self.channel)
+        self.app = RuntimeApp(self.cfg, observer=self.reports.append, install_signals=False, env=self.env,
+                              can_bus=self.app_bus)
         self.task = asyncio.get_running_loop().create_task(self.app.run())
         return self
 
@@ -80,6 +83,8 @@ class AppRig:
         finally:
             await self.lidar.stop()
             self.drive.stop()
+            if self.app_bus is not None:
+                self.app_bus.shutdown()
 
     async def until(self, pred, timeout: float = 8.0):
         """Wait for a tick report satisfying ``pred``; returns it (or None)."""
