@@ -26,10 +26,11 @@ class WallClockWatch:
     """``clock``: the loop's monotonic clock (s); ``wall``: Unix time (s); a jump of their
     difference beyond ``threshold`` (s) between two checks is a step."""
 
-    def __init__(self, clock: Callable[[], float] = time.monotonic, wall: Callable[[], float] = time.time,
+    def __init__(self, clock: Callable[[], float] = time.monotonic, wall: Optional[Callable[[], float]] = None,
                  threshold: float = 1.0):
         self._clock = clock
-        self._wall = wall
+        # None: ``time.time`` looked up at each call, so a test that patches it sees the step.
+        self._wall = wall if wall is not None else (lambda: time.time())
         self.threshold = threshold
         self._offset: Optional[float] = None
         self.total_step = 0.0

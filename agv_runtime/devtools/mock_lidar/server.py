@@ -13,7 +13,9 @@ timestamps since power-on. Unknown variables answer ``sFA 3``, unknown methods `
 missing parameters ``sFA 8``, extra parameters ``sFA 7``, missing rights ``sFA 1``/``sFA A``
 ([inference] per §1.5).
 
-Fault switches (:class:`MockFaults`, changeable while running) and :meth:`drop_connections`.
+Fault switches (:class:`MockFaults`, changeable while running), :meth:`drop_connections` and
+:meth:`restart` (a power cycle: the link drops, the port refuses for a while, then STlms answers
+"initialisation" before the device streams again).
 """
 
 from __future__ import annotations
@@ -78,6 +80,8 @@ class MockStats:
     errors_sent: int = 0
     scans_sent: int = 0
     ignored_telegrams: int = 0
+    restarts: int = 0  # power cycles (:meth:`MockLms111.restart`) completed
+    not_ready_answers: int = 0  # STlms replies other than 7
 
 
 class _Conn:
@@ -137,6 +141,9 @@ class MockLms111:
         self.telegram_counter = 0
         self.scan_counter = 0
         self._last_scan: Optional[ScanData] = None
+        self.powered = True  # False while :meth:`restart` has it off (no TCP listener)
+        self._init_until = 0.0  # STlms 1 (initialisation) until this loop time after power-on
+        self._restart_task: Optional[asyncio.Task] = None
 
     # ------------------------------------------------------------ lifecycle
 
@@ -153,7 +160,43 @@ class MockLms111:
         self._stream_task = asyncio.ensure_future(self._stream())
         return self
 
+    def restart(self, offline: float = 2.0, not_ready: float = 3.0) -> "asyncio.Task":
+        """Power-cycle the device, as a real LMS111 after a supply dip or ``mSCreboot``: every
+        connection drops and the port refuses connections for ``offline`` s; then it listens
+        again on the same port, its µs clock and telegram/scan counters restart from zero, it
+        is logged out and measuring, but STlms answers 1 (initialisation) for ``not_ready`` s
+        and no scan is produced before that; then 7 and the stream flows to whoever subscribes
+        again. Returns the task doing it (call from the event loop)."""
+        async def cycle() -> None:
+            loop = asyncio.get_running_loop()
+            self.powered = False
+            server, self._server = self._server, None
+            if server is not None:
+                server.close()
+            self.drop_connections()
+            if server is not None:
+                with contextlib.suppress(BaseException):
+                    await asyncio.wait_for(server.wait_closed(), 1.0)
+            await asyncio.sleep(offline)
+            now = loop.time()
+            self._t0 = now
+            self.telegram_counter = 0
+            self.scan_counter = 0
+            self.measuring = True
+            self.config_mode = False
+            self._init_until = self._ready_at = now + max(0.0, not_ready)
+            self._server = await asyncio.start_server(self._on_client, self.host, self._port)
+            self.powered = True
+            self.stats.restarts += 1
+
+        self._restart_task = asyncio.ensure_future(cycle())
+        return self._restart_task
+
     async def stop(self) -> None:
+        if self._restart_task is not None and not self._restart_task.done():
+            self._restart_task.cancel()
+            with contextlib.suppress(BaseException):
+                await self._restart_task
         if self._stream_task is not None:
             self._stream_task.cancel()
             with contextlib.suppress(BaseException):
@@ -203,7 +246,10 @@ class MockLms111:
         return int(round((t - self._t0) * 1e6)) & 0xFFFFFFFF
 
     def status_code(self) -> int:
-        """STlms status: 7 ready/measuring, 5 in preparation, 3 idle."""
+        """STlms status: 7 ready/measuring, 5 in preparation, 3 idle, 1 initialisation (just
+        powered on, :meth:`restart`)."""
+        if self._now() < self._init_until:
+            return 1
         if not self.measuring:
             return 3
         if self._now() < self._ready_at:
@@ -474,7 +520,10 @@ def _stopmeas(m, c, t, r):
 def _stlms(m, c, t, r):
     up = int(m._now() - m._t0)
     clock = f"{(up // 3600) % 24:02d}:{(up // 60) % 60:02d}:{up % 60:02d}"
-    return m._reply("sRA", "STlms", DeviceStatus(m.status_code(), 0, clock, "01.01.1970").params())
+    status = m.status_code()
+    if status != 7:
+        m.stats.not_ready_answers += 1
+    return m._reply("sRA", "STlms", DeviceStatus(status, 0, clock, "01.01.1970").params())
 
 
 def _devicestate(m, c, t, r):
