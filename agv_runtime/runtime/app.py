@@ -285,9 +285,11 @@ class RuntimeApp:
         tel = self.telemetry
         telemetry = None if tel is None else {
             "accepted": tel.accepted, "rejected": tel.rejected, "refusals_held_back": tel.refusals.suppressed_total,
+            "answers_held_back": tel.answers_held_back,
             "commands_queued": 0 if tel.commands is None else tel.commands.qsize(),
             "commands_in_flight": tel.commands_in_flight, "outbox_dropped": tel.outbox_dropped,
-            "publish_errors": tel.publish_errors}
+            "publish_errors": tel.publish_errors,
+            "links": None if tel.links is None else {"routers": tel.links[0], "peers": tel.links[1]}}
 
         def build() -> dict:
             return {"loop": stats.summary(), "lidar": lidar_stats, "drives": drives,

@@ -28,7 +28,7 @@ from agv_runtime.runtime.parts import StopBudget, TickFacts
 
 log = logging.getLogger("agv.runtime")
 
-LOGGERS = ("agv", "agv_runtime.drivers")  # what goes into /log
+LOGGERS = ("agv", "agv_runtime.drivers", "agv_runtime.telemetry")  # what goes into /log
 
 
 class RecorderBridge:

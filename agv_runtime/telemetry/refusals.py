@@ -2,8 +2,8 @@
 flood the log, the recorder's ``/log`` or the publisher's outbox, which also carries the state).
 
 Per command name (goal, stop, ...), the first ``burst`` refusals of each ``window`` seconds are
-logged (INFO, one line each) and answered on ``cmd/rejected``; the rest of that window are
-counted only. The next refusal after the window, or :meth:`RefusalThrottle.flush` (the
+logged (INFO, one line each), the rest of that window are counted only. The telemetry uses a
+second throttle, without log, for the ``cmd/rejected`` answers (50 a second per command name). The next refusal after the window, or :meth:`RefusalThrottle.flush` (the
 telemetry calls it once per tick), logs one summary line: ``refused N more goal command(s) in
 the last 10.0 s (last reason: command queue full)``. Thread-safe: refusals come from Zenoh's
 threads and from the event loop.
@@ -27,9 +27,9 @@ class _Window:
 
 class RefusalThrottle:
     """``window`` (s) and ``burst`` (refusals shown per window and command name); times are the
-    caller's monotonic clock (s)."""
+    caller's monotonic clock (s). ``log`` None: only counts (the rate limit of the answers)."""
 
-    def __init__(self, log: logging.Logger, window: float = 10.0, burst: int = 5):
+    def __init__(self, log: Optional[logging.Logger], window: float = 10.0, burst: int = 5):
         self._log = log
         self.window = float(window)
         self.burst = int(burst)
@@ -58,19 +58,19 @@ class RefusalThrottle:
                 shown = False
         if summary is not None:
             self._summary(*summary)
-        if shown:
+        if shown and self._log is not None:
             self._log.info("refused %s command: %s", name, reason)
         return shown
 
-    def flush(self, now: float) -> None:
-        """Log the summary of every window that is over and had suppressed refusals (cheap when
-        there is none: one attribute read)."""
+    def flush(self, now: float, force: bool = False) -> None:
+        """Log the summary of every window that is over (``force``: of every window, at close)
+        and had suppressed refusals (cheap when there is none: one attribute read)."""
         if not self._pending:
             return
         done = []
         with self._lock:
             for name, w in list(self._windows.items()):
-                if w.suppressed and now - w.start >= self.window:
+                if w.suppressed and (force or now - w.start >= self.window):
                     done.append((name, w))
                     del self._windows[name]
             self._pending = any(w.suppressed for w in self._windows.values())
@@ -78,5 +78,7 @@ class RefusalThrottle:
             self._summary(name, w, now)
 
     def _summary(self, name: str, w: _Window, now: float) -> None:
+        if self._log is None:
+            return
         self._log.warning("refused %d more %s command(s) in the last %.1f s (last reason: %s)",
                           w.suppressed, name, now - w.start, w.last_reason)

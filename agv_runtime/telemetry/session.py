@@ -60,6 +60,8 @@ _log = logging.getLogger(__name__)
 
 InfoSource = Union[Mapping[str, Any], Callable[[], Mapping[str, Any]]]
 
+LINK_CHECK_PERIOD = 1.0  # s between looks at the routers/peers connected (publisher thread)
+
 
 class TelemetryError(RuntimeError):
     """The Zenoh session could not be opened (bad endpoint, port in use...): one line."""
@@ -125,7 +127,11 @@ class Telemetry:
         # A flooding peer: refusals are logged and answered at a bounded rate (refusals.py), and
         # at most command_queue_size commands wait for the loop, queued or still in flight to
         # it (each in-flight one is a callback on the loop's ready queue).
-        self.refusals = RefusalThrottle(_log)
+        self.refusals = RefusalThrottle(_log)  # log lines: 5 per 10 s and command, then a summary
+        self._answers = RefusalThrottle(None, window=1.0, burst=50)  # cmd/rejected answers
+        self.answers_held_back = 0
+        self.links: Optional[tuple[int, int]] = None  # (routers, peers) at the last check_links()
+        self.link_changes = 0
         self._in_flight = 0
         self._flight_lock = threading.Lock()
 
@@ -174,15 +180,44 @@ class Telemetry:
         return self
 
     def _publisher(self) -> None:
+        next_links = 0.0
         while not self._closed:
             self._wake.wait(0.1)
             self._wake.clear()
+            now = time.monotonic()
+            if now >= next_links:
+                next_links = now + LINK_CHECK_PERIOD
+                self.check_links()
             while self._outbox and not self._closed:
                 try:
                     name, body = self._outbox.popleft()
                 except IndexError:
                     break
                 self._send(name, body)
+
+    def check_links(self) -> Optional[tuple[int, int]]:
+        """(routers, peers) this session is connected to now; a change is logged (INFO), so
+        a router or peer that restarts shows as lost and back in the log. Zenoh itself
+        reconnects to ``connect`` endpoints and re-declares the liveliness token, subscribers
+        and publishers on the new link; nothing here has to. The publisher thread calls this
+        every ``LINK_CHECK_PERIOD`` s (background mode)."""
+        session = self._session
+        if session is None or self._closed:
+            return None
+        try:
+            links = (len(list(session.info.routers_zid())), len(list(session.info.peers_zid())))
+        except Exception:  # closing under us
+            return None
+        if links != self.links:
+            if self.links is not None:
+                was = self.links
+                lost = links[0] < was[0] or links[1] < was[1]
+                _log.log(logging.WARNING if lost and links == (0, 0) else logging.INFO,
+                         "Zenoh: connected to %d router(s), %d peer(s) (was %d, %d)%s", links[0], links[1], was[0],
+                         was[1], "; publishing goes on, Zenoh reconnects by itself" if links == (0, 0) else "")
+            self.links = links
+            self.link_changes += 1
+        return links
 
     def close(self) -> None:
         """Undeclare everything and close the session; idempotent, never raises."""
@@ -191,6 +226,7 @@ class Telemetry:
                 self._closed = True
                 return
             self._closed = True
+            self.refusals.flush(self._clock(), force=True)  # what a flood left unsaid
             self._wake.set()
             if self._pub_thread is not None and self._pub_thread is not threading.current_thread():
                 self._pub_thread.join(0.5)
@@ -387,7 +423,9 @@ class Telemetry:
 
     def _reject(self, name: str, reason: str, data: bytes, now: float) -> None:
         self.rejected += 1  # from Zenoh threads and the loop: a statistic, races cost a count
-        if not self.refusals.note(name, reason, now):
-            return  # beyond the burst of this window: counted, not logged nor answered
+        self.refusals.note(name, reason, now)
+        if not self._answers.note(name, reason, now):
+            self.answers_held_back += 1
+            return  # a flood: counted, not answered (the outbox also carries the state)
         self._put("cmd/rejected", {"robot_id": self.robot_id, "command": name, "reason": reason, "stamp": now,
                                    "time": self._wall(), "payload": data[:200].decode("utf-8", "replace")})

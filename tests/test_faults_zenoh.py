@@ -1,0 +1,176 @@
+"""Faults of the Zenoh side (issue 15 §3): a command flood from one peer, and the router the
+robot connects to restarting. The live RuntimeApp with the mock devices; Zenoh only on
+tcp/127.0.0.1 with scouting off; the flooding peer and the router are separate processes (a
+flood from this process would compete for our GIL, which is not what a robot meets)."""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import subprocess
+import sys
+import time
+
+import zenoh
+
+from agv_runtime.devtools.loopback import free_port, wait_port, zenoh_loopback_client
+from tests.faults_rig import GOAL, log_lines, moving
+from tests.runtime_rig import AppRig, drain, wait_for
+
+_SESSION = """
+import json, sys, time, zenoh
+def session(mode, listen, connect):
+    c = zenoh.Config()
+    c.insert_json5("mode", json.dumps(mode))
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("listen/endpoints", json.dumps(listen))
+    c.insert_json5("connect/endpoints", json.dumps(connect))
+    return zenoh.open(c)
+"""
+
+# One peer: goals (valid and outside the map) and e-stops, as fast as it can, bounded in count
+# and time; prints how many it sent.
+_FLOOD = _SESSION + """
+port, seconds, limit = int(sys.argv[1]), float(sys.argv[2]), int(sys.argv[3])
+s = session("peer", [], [f"tcp/127.0.0.1:{port}"])
+time.sleep(0.5)
+good, bad, stop = (json.dumps({"x": 14.0, "y": 8.0}), json.dumps({"x": 900.0, "y": 8.0}),
+                   json.dumps({"reason": "flood"}))
+n, end = 0, time.monotonic() + seconds
+while n < limit and time.monotonic() < end:
+    s.put("agv/t1/cmd/goal", good)
+    s.put("agv/t1/cmd/goal", bad)
+    s.put("agv/t1/cmd/stop", stop)
+    n += 3
+    if n % 300 == 0:
+        time.sleep(0.05)  # ~ several thousand a second, not a busy loop of one core
+print(n, flush=True)
+s.close()
+"""
+
+_ROUTER = _SESSION + """
+s = session("router", [f"tcp/127.0.0.1:{int(sys.argv[1])}"], [])
+print("up", flush=True)
+sys.stdin.read()
+"""
+
+
+def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
+    async def body():
+        async with AppRig(tmp_path, *GOAL, "telemetry.accept_commands=true") as rig:
+            assert await rig.driving(), "the robot never started driving"
+            tel = rig.app.telemetry
+            qmax = rig.cfg.telemetry.command_queue_size
+            period = rig.cfg.control.period
+            worker = rig.app._loop._executor._work_queue  # the planning thread's backlog
+            flood = await asyncio.create_subprocess_exec(
+                sys.executable, "-c", _FLOOD, str(rig.zenoh_port), "3.0", "12000",
+                stdout=asyncio.subprocess.PIPE)
+            mark = len(rig.reports)
+            queued, in_flight, backlog = [], [], []
+            while flood.returncode is None:
+                queued.append(tel.commands.qsize())
+                in_flight.append(tel.commands_in_flight)
+                backlog.append(worker.qsize())
+                try:
+                    await asyncio.wait_for(flood.wait(), 0.02)
+                except asyncio.TimeoutError:
+                    pass
+            sent = int((await flood.stdout.read()).decode().strip() or 0)
+            assert sent >= 3000, f"the flood sent only {sent} commands"
+            ticks = rig.reports[mark:]
+            span = ticks[-1].inputs.now - ticks[0].inputs.now
+            # The loop kept its period (load-tolerant: most ticks happened, none waited long).
+            assert len(ticks) >= 0.6 * span / period, (len(ticks), span)
+            assert max(b.inputs.now - a.inputs.now for a, b in zip(ticks, ticks[1:])) < 0.5
+            # Bounds held: the queue, the hand-over to the loop, a tick's commands, the planner.
+            assert max(queued) <= qmax and max(in_flight) <= qmax
+            assert max(len(r.inputs.commands) for r in ticks) <= qmax
+            assert max(backlog) <= 1, "plan jobs piled up on the planning thread"
+            assert any(isinstance(c, object) and type(c).__name__ == "EStop" for r in ticks for c in r.inputs.commands)
+            assert tel.rejected >= sent // 3, (tel.rejected, sent)  # at least every goal outside the map
+            assert all(not moving(r) for r in ticks[len(ticks) // 2:]), "e-stops in the flood must hold the robot"
+            # The peer is done: a release and the robot drives again (to the flood's valid goal).
+            client = zenoh_loopback_client(rig.zenoh_port)
+            try:
+                states = client.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(64))
+                assert await wait_for(lambda: drain(states), 5.0), "no state after the flood"
+                await asyncio.sleep(0.2)
+                client.put("agv/t1/cmd/release", b"{}")
+                assert await rig.driving(10.0), "driving never resumed after the flood"
+            finally:
+                client.close()
+            diag = rig.app.diagnostics()
+            assert diag["telemetry"]["refusals_held_back"] > 0 and diag["telemetry"]["answers_held_back"] > 0
+            assert rig.app.recorder.dropped == 0, "the recorder dropped messages under the flood"
+            return sent
+    sent = asyncio.run(body())
+    lines = log_lines(tmp_path)
+    refused = [m for m in lines if m.startswith("refused goal command")]
+    assert 1 <= len(refused) <= 10, f"{len(refused)} refusal lines for {sent} commands"
+    assert any(m.startswith("refused") and "more goal command(s)" in m for m in lines)
+    assert len([m for m in lines if m.startswith("e-stop")]) <= 5
+
+
+def _client(port: int) -> zenoh.Session:
+    """A Zenoh client of the router on 127.0.0.1:``port`` (a monitor, a fleet manager)."""
+    c = zenoh.Config()
+    c.insert_json5("mode", '"client"')
+    c.insert_json5("scouting/multicast/enabled", "false")
+    c.insert_json5("scouting/gossip/enabled", "false")
+    c.insert_json5("connect/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
+    return zenoh.open(c)
+
+
+def test_router_restart_telemetry_and_liveliness_return_by_themselves(tmp_path):
+    router_port = free_port()
+
+    def router() -> subprocess.Popen:
+        p = subprocess.Popen([sys.executable, "-c", _ROUTER, str(router_port)], stdin=subprocess.PIPE,
+                             stdout=subprocess.PIPE)
+        assert wait_port(router_port, 15.0), "the router did not come up"
+        return p
+
+    async def body(proc):
+        async with AppRig(tmp_path, *GOAL, "telemetry.zenoh.listen=[]",
+                          f"telemetry.zenoh.connect=[tcp/127.0.0.1:{router_port}]") as rig:
+            monitor = _client(router_port)
+            try:
+                states = monitor.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(2048))
+                assert await wait_for(lambda: drain(states), 10.0), "no state through the router"
+
+                def alive() -> bool:
+                    return any(r.ok is not None for r in monitor.liveliness().get("agv/t1/alive", timeout=0.5))
+
+                assert await asyncio.to_thread(alive), "no liveliness token through the router"
+                ticks = rig.app.tick_index
+                proc.kill()
+                proc.wait()
+                assert await wait_for(lambda: rig.app.telemetry.links == (0, 0), 10.0), "the loss was not noticed"
+                assert rig.app.tick_index > ticks and rig.reports[-1].inputs is not None
+                drain(states)
+                proc = router()
+                got = await wait_for(lambda: drain(states), 30.0)
+                assert got, "state never came back after the router restart"
+                assert got[-1]["robot_id"] == "t1"
+                assert await wait_for(lambda: rig.app.telemetry.links == (1, 0), 10.0)
+                deadline = time.monotonic() + 20.0
+                back = False
+                while not back and time.monotonic() < deadline:
+                    back = await asyncio.to_thread(alive)
+                assert back, "the liveliness token did not return"
+                assert not rig.task.done(), "the service stopped"
+            finally:
+                monitor.close()
+        return proc
+
+    proc = router()
+    try:
+        proc = asyncio.run(body(proc))
+    finally:
+        proc.kill()
+        proc.wait()
+    lines = log_lines(tmp_path)
+    assert any(m.startswith("Zenoh: connected to 0 router(s)") for m in lines), [m for m in lines if "Zenoh" in m]
+    assert any(m.startswith("Zenoh: connected to 1 router(s)") and "(was 0, 0)" in m for m in lines)
