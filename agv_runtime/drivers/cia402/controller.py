@@ -52,6 +52,7 @@ FrameCallback = Callable[[str, can.Message, float], None]
 EventCallback = Callable[[DriveEvent], None]
 
 _EVENTS_KEPT = 500
+RECOVERY_LOG_PERIOD = 30.0  # s: failed recoveries in a row are logged at most this often
 
 
 @dataclass(frozen=True)
@@ -116,6 +117,8 @@ class DriveController:
         self._closed = False
         self.events: list[DriveEvent] = []
         self.error_frames = 0
+        self._failed_recoveries = 0  # in a row, since the last recovery
+        self._failure_logged_at = -float("inf")
 
     # ------------------------------------------------------------------ public API
     @property
@@ -477,6 +480,20 @@ class DriveController:
             for node in new:
                 self._spawn(self._quick_stop(node))
 
+    def _log_recovery_failure(self, event: DriveEvent) -> None:
+        """A bus that stays off (no ``restart-ms``), a drive unplugged for an hour: recovery
+        fails every ``recovery_interval``. The first failure is logged, then one line every
+        ``RECOVERY_LOG_PERIOD`` s with the count, not a warning a second for hours."""
+        self._failed_recoveries += 1
+        if event.stamp - self._failure_logged_at < RECOVERY_LOG_PERIOD:
+            return
+        self._failure_logged_at = event.stamp
+        if self._failed_recoveries == 1:
+            log.warning("%s", event.message)
+        else:
+            log.warning("%s (%d failed attempts so far; retrying every %g s)", event.message,
+                        self._failed_recoveries, self.settings.recovery_interval)
+
     def _spawn(self, coro: Coroutine[Any, Any, None]) -> None:
         task = asyncio.get_running_loop().create_task(coro)
         self._background.add(task)
@@ -493,7 +510,14 @@ class DriveController:
         self.events.append(event)
         if len(self.events) > _EVENTS_KEPT:
             del self.events[:100]
-        if kind in (EventKind.FAULT, EventKind.RECOVERY_FAILED):
+        if kind is EventKind.RECOVERY_FAILED:
+            self._log_recovery_failure(event)
+        elif kind is EventKind.FAULT:
             log.warning("%s", text)
+        elif kind is EventKind.RECOVERED:
+            if self._failed_recoveries > 1:
+                log.info("drives recovered after %d failed attempt(s)", self._failed_recoveries)
+            self._failed_recoveries = 0
+            self._failure_logged_at = -float("inf")
         if self._on_event is not None:
             self._on_event(event)
