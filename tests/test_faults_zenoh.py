@@ -9,6 +9,7 @@ import asyncio
 import json
 import subprocess
 import sys
+import threading
 import time
 
 import zenoh
@@ -64,6 +65,10 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             qmax = rig.cfg.telemetry.command_queue_size
             period = rig.cfg.control.period
             worker = rig.app._loop._executor._work_queue  # the planning thread's backlog
+            watcher = zenoh_loopback_client(rig.zenoh_port)
+            states = watcher.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(4096))
+            assert await wait_for(lambda: drain(states), 5.0), "no state before the flood"
+            threads = threading.active_count()
             flood = await asyncio.create_subprocess_exec(
                 sys.executable, "-c", _FLOOD, str(rig.zenoh_port), "3.0", "12000",
                 stdout=asyncio.subprocess.PIPE)
@@ -80,6 +85,11 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             sent = int((await flood.stdout.read()).decode().strip() or 0)
             assert sent >= 3000, f"the flood sent only {sent} commands"
             ticks = rig.reports[mark:]
+            # The state kept flowing to a watcher (replies did not crowd it out of the outbox).
+            seen = len(drain(states))
+            watcher.close()
+            assert seen >= 0.5 * len(ticks), (seen, len(ticks))
+            assert threading.active_count() <= threads + 1, "threads grew with the flood"
             span = ticks[-1].inputs.now - ticks[0].inputs.now
             # The loop kept its period (load-tolerant: most ticks happened, none waited long).
             assert len(ticks) >= 0.6 * span / period, (len(ticks), span)
