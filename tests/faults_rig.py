@@ -3,12 +3,25 @@
 from __future__ import annotations
 
 import json
+import logging
 from pathlib import Path
 from typing import Callable
 
+import pytest
 from mcap.reader import make_reader
 
 GOAL = ["mission.goal=[14.0, 8.0]"]
+
+
+@pytest.fixture
+def driver_logs():
+    """The drivers' log lines reach /log whatever ran before in this process (`agv drive-jog`
+    raises ``agv_runtime.drivers.cia402`` to CRITICAL for its own output and leaves it so)."""
+    lg = logging.getLogger("agv_runtime.drivers.cia402")
+    before = lg.level
+    lg.setLevel(logging.NOTSET)
+    yield
+    lg.setLevel(before)
 
 
 class SampledReports(list):

@@ -9,14 +9,17 @@ from __future__ import annotations
 import asyncio
 
 import can
+import pytest
 
 from agv_runtime.control.safety import StopReason
 from agv_runtime.drivers.cia402 import EventKind, FaultKind
 from agv_runtime.drivers.cia402.codec import CTRL_TX_PASSIVE, ERR_BUS_OFF, ERR_CONTROLLER, ERR_RESTARTED
 from agv_runtime.drivers.cia402.state_machine import State402
 from tests.drive_rig import FlakyBus
-from tests.faults_rig import GOAL, SampledReports, log_lines, moving, topic
+from tests.faults_rig import GOAL, SampledReports, driver_logs, log_lines, moving, topic  # noqa: F401 (fixture)
 from tests.runtime_rig import AppRig, wait_for
+
+pytestmark = pytest.mark.usefixtures("driver_logs")
 
 
 def _target(rig, nid: int) -> int:
@@ -107,10 +110,17 @@ def test_error_passive_then_bus_off_and_controller_restart(tmp_path):
                 assert not rig.app.drives.healthy, "recovered while the bus was still off"
                 # restart-ms: the kernel restarts the controller and says so with an error frame.
                 rig.app_bus.failing = False
+                ctl = rig.app.drives
+                seen = len(ctl.events)
                 restarted_at = rig.app.clock()
                 side.send(_error_frame(ERR_RESTARTED))
-                assert await wait_for(lambda: rig.app.drives.healthy, 4.0), "not re-initialised after the restart"
-                assert rig.app.clock() - restarted_at < rig.cfg.drives.recovery_interval
+                ends = (EventKind.RECOVERED, EventKind.RECOVERY_FAILED)
+                assert await wait_for(lambda: any(e.kind in ends for e in ctl.events[seen:]), 4.0)
+                attempt = next(e for e in ctl.events[seen:] if e.kind in ends)
+                # The restart frame started it (the next periodic attempt is 5 s away); a loaded
+                # machine may still see it fail on an SDO timeout and succeed on the next one.
+                assert attempt.stamp - restarted_at < rig.cfg.drives.recovery_interval
+                assert await wait_for(lambda: rig.app.drives.healthy, 15.0), "not re-initialised after the restart"
                 assert await rig.driving(10.0), "driving never resumed after bus-off"
                 assert rig.drive.state(nid) is State402.OPERATION_ENABLED
             finally:

@@ -14,6 +14,7 @@ import time
 
 import zenoh
 
+from agv_runtime.runtime.core import EStop
 from agv_runtime.devtools.loopback import free_port, wait_port, zenoh_loopback_client
 from tests.faults_rig import GOAL, log_lines, moving
 from tests.runtime_rig import AppRig, drain, wait_for
@@ -94,11 +95,14 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             # The loop kept its period (load-tolerant: most ticks happened, none waited long).
             assert len(ticks) >= 0.6 * span / period, (len(ticks), span)
             assert max(b.inputs.now - a.inputs.now for a, b in zip(ticks, ticks[1:])) < 0.5
+            # The loop's own figures: few overruns, no deadline skipped in bulk.
+            overruns = sum(r.timing.overrun for r in ticks)
+            assert overruns <= 0.2 * len(ticks) and sum(r.timing.skipped for r in ticks) <= 0.2 * len(ticks), overruns
             # Bounds held: the queue, the hand-over to the loop, a tick's commands, the planner.
             assert max(queued) <= qmax and max(in_flight) <= qmax
             assert max(len(r.inputs.commands) for r in ticks) <= qmax
             assert max(backlog) <= 1, "plan jobs piled up on the planning thread"
-            assert any(isinstance(c, object) and type(c).__name__ == "EStop" for r in ticks for c in r.inputs.commands)
+            assert any(isinstance(c, EStop) for r in ticks for c in r.inputs.commands), "no e-stop got through"
             assert tel.rejected >= sent // 3, (tel.rejected, sent)  # at least every goal outside the map
             assert all(not moving(r) for r in ticks[len(ticks) // 2:]), "e-stops in the flood must hold the robot"
             # The peer is done: a release and the robot drives again (to the flood's valid goal).
