@@ -51,6 +51,19 @@ print(n, flush=True)
 s.close()
 """
 
+# A peer of the robot (a monitor, a fleet bridge): connects, sees state and the token, says so.
+_PEER = _SESSION + """
+port = int(sys.argv[1])
+s = session("peer", [], [f"tcp/127.0.0.1:{port}"])
+sub = s.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(256))
+n, end = 0, time.monotonic() + 30.0
+while n < 5 and time.monotonic() < end:
+    n += sub.recv() is not None
+alive = any(r.ok is not None for r in s.liveliness().get("agv/t1/alive", timeout=2.0))
+print("ok" if n >= 5 and alive else f"missing {n} {alive}", flush=True)
+sys.stdin.read()
+"""
+
 _ROUTER = _SESSION + """
 s = session("router", [f"tcp/127.0.0.1:{int(sys.argv[1])}"], [])
 print("up", flush=True)
@@ -188,3 +201,39 @@ def test_router_restart_telemetry_and_liveliness_return_by_themselves(tmp_path):
     lines = log_lines(tmp_path)
     assert any(m.startswith("Zenoh: connected to 0 router(s)") for m in lines), [m for m in lines if "Zenoh" in m]
     assert any(m.startswith("Zenoh: connected to 1 router(s)") and "(was 0, 0)" in m for m in lines)
+
+
+def test_peer_restart_the_robot_serves_the_new_peer(tmp_path):
+    async def peer():
+        p = await asyncio.create_subprocess_exec(sys.executable, "-c", _PEER, str(rig_port[0]),
+                                                 stdin=asyncio.subprocess.PIPE, stdout=asyncio.subprocess.PIPE)
+        line = (await asyncio.wait_for(p.stdout.readline(), 40.0)).decode().strip()
+        return p, line
+
+    rig_port = [0]
+
+    async def body():
+        async with AppRig(tmp_path, *GOAL) as rig:
+            rig_port[0] = rig.zenoh_port
+            assert await rig.driving(), "the robot never started driving"
+            tel = rig.app.telemetry
+            first, line = await peer()
+            try:
+                assert line == "ok", line
+                assert await wait_for(lambda: tel.links == (0, 1), 10.0), tel.links
+            finally:
+                first.kill()  # no goodbye: the robot notices by the link lease
+                await first.wait()
+            assert await wait_for(lambda: tel.links == (0, 0), 15.0), "the dead peer was never dropped"
+            ticks = rig.app.tick_index
+            second, line = await peer()
+            try:
+                assert line == "ok", f"the new peer was not served: {line}"
+                assert await wait_for(lambda: tel.links == (0, 1), 10.0)
+            finally:
+                second.kill()
+                await second.wait()
+            assert rig.app.tick_index > ticks and not rig.task.done()
+    asyncio.run(body())
+    lines = log_lines(tmp_path)
+    assert any(m.startswith("Zenoh: connected to 0 router(s), 0 peer(s) (was 0, 1)") for m in lines)
