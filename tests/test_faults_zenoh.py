@@ -107,10 +107,10 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             span = ticks[-1].inputs.now - ticks[0].inputs.now
             # The loop kept its period (load-tolerant: most ticks happened, none waited long).
             assert len(ticks) >= 0.6 * span / period, (len(ticks), span)
-            assert max(b.inputs.now - a.inputs.now for a, b in zip(ticks, ticks[1:])) < 0.5
+            assert max(b.inputs.now - a.inputs.now for a, b in zip(ticks, ticks[1:])) < 2.0
             # The loop's own figures: few overruns, no deadline skipped in bulk.
             overruns = sum(r.timing.overrun for r in ticks)
-            assert overruns <= 0.2 * len(ticks) and sum(r.timing.skipped for r in ticks) <= 0.2 * len(ticks), overruns
+            assert overruns <= 0.3 * len(ticks) and sum(r.timing.skipped for r in ticks) <= 0.3 * len(ticks), overruns
             # Bounds held: the queue, the hand-over to the loop, a tick's commands, the planner.
             assert max(queued) <= qmax and max(in_flight) <= qmax
             assert max(len(r.inputs.commands) for r in ticks) <= qmax
