@@ -131,6 +131,10 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             diag = rig.app.diagnostics()
             assert diag["telemetry"]["refusals_held_back"] > 0 and diag["telemetry"]["answers_held_back"] > 0
             assert rig.app.recorder.dropped == 0, "the recorder dropped messages under the flood"
+            print("flood figures:", json.dumps({  # shown with -s: what the README quotes
+                "sent": sent, "span_s": round(span, 2), "ticks": len(ticks), "expected_ticks": round(span / period),
+                "overruns": overruns, "max_queued": max(queued), "max_in_flight": max(in_flight),
+                "max_plan_backlog": max(backlog), "states_seen": seen, **diag["telemetry"]}))
             return sent
     sent = asyncio.run(body())
     lines = log_lines(tmp_path)
