@@ -97,11 +97,12 @@ def test_error_passive_then_bus_off_and_controller_restart(tmp_path):
                 assert await rig.driving(10.0)
 
                 # Bus-off: our controller is off the bus, every send fails (ENOBUFS) ...
-                rig.app_bus.failing = True
                 side.send(_error_frame(ERR_BUS_OFF))
+                rig.app_bus.failing = True
                 first = await rig.until(lambda r: r.inputs.drive_fault, 5.0)
                 assert first is not None and first.output.wheels == (0.0, 0.0)
-                assert rig.app.drives.fault.kind is FaultKind.BUS_OFF
+                # (sends may fail before the error frame is read: the bus-off then replaces it)
+                assert await wait_for(lambda: rig.app.drives.fault.kind is FaultKind.BUS_OFF, 2.0)
                 # ... so the drives hear no master heartbeat and stop by themselves (0x1016/0x6007).
                 nid = rig.cfg.drives.right_node_id
                 assert await wait_for(lambda: rig.drive.node(nid).comm_loss_trips >= 1, 3.0)

@@ -457,6 +457,13 @@ class DriveController:
     # ------------------------------------------------------------------ faults
     def _report(self, fault: DriveFault) -> None:
         hit = [n for n in self._nodes if fault.node_id is None or n.node_id == fault.node_id]
+        if fault.kind is FaultKind.BUS_OFF and self._fault is not None and self._fault.kind is FaultKind.SEND_FAILED:
+            # The sends failed first (ENOBUFS), the bus-off error frame says why: latch the cause.
+            self._fault = fault
+            for node in hit:
+                node.fault = fault
+            self._emit(EventKind.FAULT, fault.message, None, fault)
+            return
         new = [n for n in hit if n.fault is None]
         if not new:
             return
