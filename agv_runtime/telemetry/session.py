@@ -53,11 +53,14 @@ from agv_runtime.telemetry.commands import (
     parse_goal,
     parse_stop,
 )
+from agv_runtime.telemetry.refusals import RefusalThrottle
 from agv_runtime.telemetry.session_config import session_config
 
 _log = logging.getLogger(__name__)
 
 InfoSource = Union[Mapping[str, Any], Callable[[], Mapping[str, Any]]]
+
+LINK_CHECK_PERIOD = 1.0  # s between looks at the routers/peers connected (publisher thread)
 
 
 class TelemetryError(RuntimeError):
@@ -121,6 +124,16 @@ class Telemetry:
         self.publish_errors = 0
         self.accepted = 0
         self.rejected = 0
+        # A flooding peer: refusals are logged and answered at a bounded rate (refusals.py), and
+        # at most command_queue_size commands wait for the loop, queued or still in flight to
+        # it (each in-flight one is a callback on the loop's ready queue).
+        self.refusals = RefusalThrottle(_log)  # log lines: 5 per 10 s and command, then a summary
+        self._answers = RefusalThrottle(None, window=1.0, burst=50)  # cmd/rejected answers
+        self.answers_held_back = 0
+        self.links: Optional[tuple[int, int]] = None  # (routers, peers) at the last check_links()
+        self.link_changes = 0
+        self._in_flight = 0
+        self._flight_lock = threading.Lock()
 
     # ---- lifecycle -------------------------------------------------------------------------
     def open(self, loop: Optional[asyncio.AbstractEventLoop] = None) -> "Telemetry":
@@ -167,15 +180,44 @@ class Telemetry:
         return self
 
     def _publisher(self) -> None:
+        next_links = 0.0
         while not self._closed:
             self._wake.wait(0.1)
             self._wake.clear()
+            now = time.monotonic()
+            if now >= next_links:
+                next_links = now + LINK_CHECK_PERIOD
+                self.check_links()
             while self._outbox and not self._closed:
                 try:
                     name, body = self._outbox.popleft()
                 except IndexError:
                     break
                 self._send(name, body)
+
+    def check_links(self) -> Optional[tuple[int, int]]:
+        """(routers, peers) this session is connected to now; a change is logged (INFO), so
+        a router or peer that restarts shows as lost and back in the log. Zenoh itself
+        reconnects to ``connect`` endpoints and re-declares the liveliness token, subscribers
+        and publishers on the new link; nothing here has to. The publisher thread calls this
+        every ``LINK_CHECK_PERIOD`` s (background mode)."""
+        session = self._session
+        if session is None or self._closed:
+            return None
+        try:
+            links = (len(list(session.info.routers_zid())), len(list(session.info.peers_zid())))
+        except Exception:  # closing under us
+            return None
+        if links != self.links:
+            if self.links is not None:
+                was = self.links
+                lost = links[0] < was[0] or links[1] < was[1]
+                _log.log(logging.WARNING if lost and links == (0, 0) else logging.INFO,
+                         "Zenoh: connected to %d router(s), %d peer(s) (was %d, %d)%s", links[0], links[1], was[0],
+                         was[1], "; publishing goes on, Zenoh reconnects by itself" if links == (0, 0) else "")
+            self.links = links
+            self.link_changes += 1
+        return links
 
     def close(self) -> None:
         """Undeclare everything and close the session; idempotent, never raises."""
@@ -184,6 +226,7 @@ class Telemetry:
                 self._closed = True
                 return
             self._closed = True
+            self.refusals.flush(self._clock(), force=True)  # what a flood left unsaid
             self._wake.set()
             if self._pub_thread is not None and self._pub_thread is not threading.current_thread():
                 self._pub_thread.join(0.5)
@@ -216,7 +259,9 @@ class Telemetry:
 
     # ---- publishing (from the loop; never raises) ----------------------------------------------
     def kick(self) -> None:
-        """Wake the publisher thread now (with ``wake_per_message=False``)."""
+        """Wake the publisher thread now (with ``wake_per_message=False``); also logs the
+        summary of refusals held back (once per tick from the loop)."""
+        self.refusals.flush(self._clock())
         if self._outbox:
             self._wake.set()
 
@@ -335,15 +380,33 @@ class Telemetry:
             loop, queue = self._loop, self.commands
             if loop is None or queue is None or loop.is_closed():
                 raise CommandRejected("no control loop is running")
-            loop.call_soon_threadsafe(self._enqueue, name, cmd, data)
+            with self._flight_lock:
+                # qsize() from this thread is a benign race (a deque's length): at worst one
+                # command more is refused or handed to the loop, which checks again.
+                if queue.qsize() + self._in_flight >= self.cfg.command_queue_size:
+                    raise CommandRejected("command queue full")
+                self._in_flight += 1
+            try:
+                loop.call_soon_threadsafe(self._enqueue, name, cmd, data)
+            except RuntimeError:
+                with self._flight_lock:
+                    self._in_flight -= 1
+                raise
         except CommandRejected as exc:
             self._reject(name, exc.reason, data, now)
         except RuntimeError:  # the loop closed between the check and the call
             self._reject(name, "no control loop is running", data, now)
 
+    @property
+    def commands_in_flight(self) -> int:
+        """Accepted by a Zenoh callback, not yet in :attr:`commands` (bounded by the queue size)."""
+        return self._in_flight
+
     def _enqueue(self, name: str, cmd: Command, data: bytes) -> None:
         """On the event loop thread."""
         assert self.commands is not None
+        with self._flight_lock:
+            self._in_flight -= 1
         try:
             self.commands.put_nowait(cmd)
         except asyncio.QueueFull:
@@ -359,7 +422,10 @@ class Telemetry:
         self._put("cmd/accepted", body)
 
     def _reject(self, name: str, reason: str, data: bytes, now: float) -> None:
-        self.rejected += 1
-        _log.info("refused %s command: %s", name, reason)
+        self.rejected += 1  # from Zenoh threads and the loop: a statistic, races cost a count
+        self.refusals.note(name, reason, now)
+        if not self._answers.note(name, reason, now):
+            self.answers_held_back += 1
+            return  # a flood: counted, not answered (the outbox also carries the state)
         self._put("cmd/rejected", {"robot_id": self.robot_id, "command": name, "reason": reason, "stamp": now,
                                    "time": self._wall(), "payload": data[:200].decode("utf-8", "replace")})
