@@ -61,7 +61,7 @@ def test_wall_clock_steps_do_not_disturb_ticks_timeouts_or_replay(tmp_path, monk
                 offset = step if step > 0 else 0.0
                 monkeypatch.setattr(time, "time", lambda o=offset: real() + o)
                 # The loop goes on at its period on the monotonic clock: ~2 s of ticks.
-                assert await wait_for(lambda: time.monotonic() - t0 >= 2.0, 10.0)
+                assert await wait_for(lambda t0=t0: time.monotonic() - t0 >= 2.0, 10.0)
                 ticks = rig.reports[mark:]
                 span = ticks[-1].inputs.now - ticks[0].inputs.now
                 assert len(ticks) >= 0.5 * span / period and span >= 1.5, (len(ticks), span)
@@ -87,8 +87,8 @@ def test_wall_clock_steps_do_not_disturb_ticks_timeouts_or_replay(tmp_path, monk
 
     files = asyncio.run(body())
     # Replay reproduces every command bit for bit across both steps.
-    import io
     import contextlib
+    import io
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out):

@@ -9,10 +9,10 @@ import logging
 
 import pytest
 
+from agv_runtime.devtools.mock_lidar import MockLms111
 from agv_runtime.drivers.cia402 import EventKind, FaultKind
 from agv_runtime.drivers.cia402 import controller as controller_mod
 from agv_runtime.drivers.cia402.state_machine import State402
-from agv_runtime.devtools.mock_lidar import MockLms111
 from agv_runtime.runtime.control_loop import EventLog
 from agv_runtime.runtime.wall_clock import WallClockWatch
 from agv_runtime.telemetry.refusals import RefusalThrottle

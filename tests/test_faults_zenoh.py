@@ -14,8 +14,8 @@ import time
 
 import zenoh
 
-from agv_runtime.runtime.core import EStop
 from agv_runtime.devtools.loopback import free_port, wait_port, zenoh_loopback_client
+from agv_runtime.runtime.core import EStop
 from tests.faults_rig import GOAL, log_lines, moving
 from tests.runtime_rig import AppRig, drain, wait_for
 
@@ -94,7 +94,7 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
                 backlog.append(worker.qsize())
                 try:
                     await asyncio.wait_for(flood.wait(), 0.02)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     pass
             sent = int((await flood.stdout.read()).decode().strip() or 0)
             assert sent >= 3000, f"the flood sent only {sent} commands"

@@ -58,7 +58,7 @@ class EventLog:
         self._seen[text] = [now, 0]
         if len(self._seen) > self.kept:
             del self._seen[next(iter(self._seen))]
-        if held:
+        if held and entry is not None:
             self._log.info("%s (and %d more like it in the last %.0f s)", text, held, now - entry[0])
         else:
             self._log.info("%s", text)

@@ -3,7 +3,8 @@ flood the log, the recorder's ``/log`` or the publisher's outbox, which also car
 
 Per command name (goal, stop, ...), the first ``burst`` refusals of each ``window`` seconds are
 logged (INFO, one line each), the rest of that window are counted only. The telemetry uses a
-second throttle, without log, for the ``cmd/rejected`` answers (50 a second per command name). The next refusal after the window, or :meth:`RefusalThrottle.flush` (the
+second throttle, without log, for the ``cmd/rejected`` answers (50 a second per command name).
+The next refusal after the window, or :meth:`RefusalThrottle.flush` (the
 telemetry calls it once per tick), logs one summary line: ``refused N more goal command(s) in
 the last 10.0 s (last reason: command queue full)``. Thread-safe: refusals come from Zenoh's
 threads and from the event loop.

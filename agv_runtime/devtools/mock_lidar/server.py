@@ -160,7 +160,7 @@ class MockLms111:
         self._stream_task = asyncio.ensure_future(self._stream())
         return self
 
-    def restart(self, offline: float = 2.0, not_ready: float = 3.0) -> "asyncio.Task":
+    def restart(self, offline: float = 2.0, not_ready: float = 3.0) -> asyncio.Task:
         """Power-cycle the device, as a real LMS111 after a supply dip or ``mSCreboot``: every
         connection drops and the port refuses connections for ``offline`` s; then it listens
         again on the same port, its µs clock and telegram/scan counters restart from zero, it
