@@ -171,7 +171,7 @@ def run():
 
     orig = fast._Plant.advance
 
-    def advance(self, left, right, t0, dt, *rest):  # rest: the commanded velocity (contact model)
+    def advance(self, left, right, t0, dt, *rest):
         orig(self, left, right, t0, dt, *rest)
         s = self.state.pose
         res_poses.append((s.x, s.y, s.theta))
