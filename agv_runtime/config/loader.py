@@ -19,6 +19,8 @@ from typing import Any, Literal, get_args, get_origin
 
 import yaml
 
+from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
+
 
 class ConfigError(ValueError):
     """A configuration problem, already formatted as one line for the user."""
@@ -202,7 +204,8 @@ def parse_override(text: str) -> tuple[str, Any]:
     try:
         value = yaml.safe_load(value_text) if value_text.strip() else None
     except yaml.YAMLError as exc:
-        raise ConfigError(key, f"value is not valid YAML: {exc}", source="--set") from None
+        why = yaml_error_line(exc).removeprefix("invalid YAML").lstrip(": ")
+        raise ConfigError(key, f"value {value_text!r} is not valid YAML ({why})", source="--set") from None
     return key, value
 
 
@@ -222,15 +225,13 @@ def apply_override(raw: dict, key: str, value: Any) -> None:
 
 def load_yaml_file(path: Path) -> dict:
     try:
-        text = Path(path).read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read config file: {exc.strerror}", source=str(path)) from None
+        text = read_text(path)
+    except TextFileError as exc:
+        raise ConfigError("", f"config file: {exc}", source=str(path)) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError("", f"invalid YAML{where}: {getattr(exc, 'problem', exc)}", source=str(path)) from None
+        raise ConfigError("", yaml_error_line(exc), source=str(path)) from None
     if data is None:
         return {}
     if not isinstance(data, dict):

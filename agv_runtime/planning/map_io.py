@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
 from agv_runtime.planning.grid_map import OCCUPIED, UNKNOWN, GridMap
 
 MODES = ("trinary", "scale", "raw")
@@ -142,15 +143,13 @@ def save_map(grid: GridMap, yaml_path, image_name: str | None = None, occupied_t
 
 def _read_yaml(path: Path) -> dict:
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise MapError(path, f"cannot read map file: {exc.strerror or exc}") from None
+        text = read_text(path)
+    except TextFileError as exc:  # e.g. the PGM given instead of its YAML
+        raise MapError(path, f"map file (map_server YAML expected): {exc}") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise MapError(path, f"invalid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        raise MapError(path, yaml_error_line(exc)) from None
     if not isinstance(data, dict):
         raise MapError(path, "the top level must be a mapping of map_server keys")
     return data

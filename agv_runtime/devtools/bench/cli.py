@@ -33,16 +33,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # Only the chosen benchmark's module is imported (in run), so one benchmark's missing
     # module or heavy import never breaks another.
     names = ", ".join(BENCHES)
+    # Only before NAME: after it, -h/--help belong to the benchmark (REMAINDER takes them).
+    parser.add_argument("-h", "--help", dest="list_help", action="store_true", help="list the benchmarks and exit")
     parser.add_argument("bench", metavar="NAME", nargs="?", choices=sorted(BENCHES), help=f"one of: {names}")
     parser.add_argument("bench_args", nargs=argparse.REMAINDER, help="the benchmark's own options")
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.bench is None:
-        print("usage: agv bench NAME [--json] [options]\n\nbenchmarks:")
+    if args.bench is None or args.list_help:
+        print("usage: agv bench NAME [--json] [options]   (agv bench NAME --help: its options)\n\nbenchmarks:")
         for name, (_, help_text) in BENCHES.items():
             print(f"  {name:10s} {help_text}")
-        return 2
+        return 0 if args.list_help else 2
     module_name, help_text = BENCHES[args.bench]
     module = importlib.import_module(module_name)
     parser = argparse.ArgumentParser(prog=f"agv bench {args.bench}", description=help_text)

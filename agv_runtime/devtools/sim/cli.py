@@ -61,11 +61,16 @@ def load(args):
     from agv_runtime.planning.map_io import MapError
     from agv_runtime.devtools.sim.scenario import ScenarioError, load_scenario, load_scenario_map, scenario_config
 
+    from agv_runtime.devtools.sim.poses import check_poses
+
     path = resolve_scenario(args.scenario)
     try:
         scn = load_scenario(path)
         cfg = scenario_config(scn, args.config or DEFAULT_CONFIG, args.overrides)
         grid = load_scenario_map(scn)
+        # Before running: a bad start or goal would end `goal_rejected` (fast) or idle to the
+        # time limit (real time) without saying why.
+        check_poses(scn, grid, cfg, goals=getattr(args, "vda5050", None) is None)
     except (ScenarioError, MapError) as exc:
         raise CliError(str(exc)) from None
     except ConfigError:

@@ -41,6 +41,7 @@ from typing import Any
 
 import yaml
 
+from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
 from agv_runtime.types import Pose2D
 from agv_runtime.devtools.sim.raycast import LidarModel
 from agv_runtime.devtools.sim.world import BoxObstacle, CircleObstacle, DynamicObstacle, World
@@ -91,6 +92,8 @@ class Scenario:
     circle_keys: tuple[str, ...] = ()
     dynamic_keys: tuple[str, ...] = ()
     overlap_allowed: frozenset = frozenset()
+    # The YAML key of each goal: ("goal",) or ("goals[0]", "goals[1]", ...).
+    goal_keys: tuple[str, ...] = ()
 
     def config_arguments(self) -> list[str]:
         """Every config override the scenario implies, as ``--set`` strings, in the order they
@@ -178,15 +181,13 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` naming file and key."""
     path = Path(path)
     try:
-        text = path.read_text()
-    except OSError as exc:
-        raise ScenarioError(path, "", f"cannot read scenario file: {exc.strerror}") from None
+        text = read_text(path)
+    except TextFileError as exc:
+        raise ScenarioError(path, "", f"scenario file: {exc}") from None
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ScenarioError(path, "", f"invalid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+        raise ScenarioError(path, "", yaml_error_line(exc)) from None
     return parse_scenario(raw, path)
 
 
@@ -305,6 +306,7 @@ def parse_scenario(raw: Any, path: str | Path) -> Scenario:
         overrides=tuple(overrides), description=desc, odometry=tuple(odometry),
         box_keys=tuple(box_keys), circle_keys=tuple(circle_keys), dynamic_keys=tuple(dynamic_keys),
         overlap_allowed=frozenset(allowed),
+        goal_keys=("goal",) if "goal" in raw else tuple(f"goals[{k}]" for k in range(len(goals))),
     )
 
 

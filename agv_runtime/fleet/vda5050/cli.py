@@ -73,14 +73,14 @@ def load_order_file(path: Path) -> dict:
     """The parsed order file: {'nodes': [NodeSpec], ...}; CliError naming the key otherwise."""
     import yaml
 
+    from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
+
     try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise CliError(f"cannot read {path}: {exc.strerror or exc}") from None
+        data = yaml.safe_load(read_text(path))
+    except TextFileError as exc:
+        raise CliError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise CliError(f"{path}: invalid YAML{where}") from None
+        raise CliError(f"{path}: {yaml_error_line(exc)}") from None
     if not isinstance(data, dict):
         raise CliError(f"{path}: the top level must be a mapping")
     known = {"broker", "serial_number", "manufacturer", "interface_name", "major_version", "map_id", "order_id",

@@ -48,12 +48,14 @@ def read_credentials(path: Path) -> tuple[str, Optional[str]]:
     """(username, password) from a YAML file ``{username: ..., password: ...}``."""
     import yaml
 
+    from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
+
     try:
-        data = yaml.safe_load(Path(path).read_text())
-    except OSError as exc:
-        raise Vda5050Error(f"vda5050.credentials_file: cannot read {path}: {exc.strerror or exc}") from None
+        data = yaml.safe_load(read_text(path))
+    except TextFileError as exc:
+        raise Vda5050Error(f"vda5050.credentials_file: {path}: {exc}") from None
     except yaml.YAMLError as exc:
-        raise Vda5050Error(f"vda5050.credentials_file: {path} is not valid YAML: {exc}") from None
+        raise Vda5050Error(f"vda5050.credentials_file: {path}: {yaml_error_line(exc)}") from None
     if not isinstance(data, dict) or not isinstance(data.get("username"), str) or not data["username"]:
         raise Vda5050Error(f"vda5050.credentials_file: {path} must be a mapping with a non-empty 'username' "
                            "(and optionally 'password')")
