@@ -8,6 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -138,3 +139,138 @@ def test_sim_refuses_a_bad_start_before_running_in_real_time(tmp_path, change, k
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     assert f"{key}: " in lines[0] and why in lines[0]
     assert list(work.iterdir()) == []  # no sim-out folder: nothing ran
+
+
+@pytest.mark.parametrize("argv,words", [
+    (["sim", "--planner", "dwa"], ("--planner", "--fast")),
+    (["sim", "--fast", "--can", "remote"], ("--can", "real-time")),
+    (["sim", "--fast", "--out-dir", "x"], ("--out-dir", "real-time")),
+    (["sim", "--set", "recorder.dir=/tmp/logs"], ("--set recorder.dir=/tmp/logs", "--out-dir")),
+    (["sim", "--fast", "--set", "map.file=maps/office.yaml"], ("map.file", "scenario's `map:`")),
+    (["sim", "--fast", "--set", "lidar.frequency=25"], ("lidar.frequency", "scenario's `lidar:")),
+    (["sim", "--set", "telemetry.zenoh.listen=[tcp/127.0.0.1:1]"], ("telemetry.zenoh.listen", "free port")),
+])
+def test_sim_refuses_flags_and_keys_it_would_ignore(capsys, tmp_path, monkeypatch, argv, words):
+    monkeypatch.chdir(tmp_path)
+    one_line_error(capsys, argv, *words)
+    assert list(tmp_path.iterdir()) == []  # refused before anything ran
+
+
+def test_a_scenario_set_of_a_key_the_simulator_owns_is_refused(capsys, tmp_path):
+    f = _scenario(tmp_path, set={"recorder.dir": "elsewhere"})
+    one_line_error(capsys, ["sim", "--fast", "--scenario", str(f)], f"{f}: set.recorder.dir: ", "--out-dir")
+
+
+def test_sim_help_names_the_default_config(capsys):
+    with pytest.raises(SystemExit):
+        main(["sim", "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "sim.yaml" in text and "built-in defaults" not in text
+
+
+def test_summary_says_why_each_stop_happened():
+    """The real-time demo on a loaded machine logged stops without saying why: the summary line
+    counts them per reason (both modes fill extra["stop_reasons"])."""
+    import io
+
+    from agv_runtime.devtools.sim.cli import print_summary
+    from agv_runtime.devtools.sim.scenario import SimSummary, load_scenario
+
+    s = SimSummary(reached=True, collision=False, time_s=1.0, path_length_m=1.0, min_clearance_m=0.5, ticks=10,
+                   tick_ms_p50=1.0, tick_ms_p99=2.0, replans=0, stop_events=7,
+                   extra={"stop_reasons": {"obstacle": 1, "stale_scan": 6}})
+    buf = io.StringIO()
+    print_summary(s, load_scenario(DEMO), stream=buf)
+    assert "stop events 7 (obstacle 1, stale_scan 6)" in buf.getvalue()
+
+
+def test_fast_mode_counts_stop_events_per_reason():
+    from agv_runtime.devtools.sim.fast import core_settings_for, run_core
+    from agv_runtime.devtools.sim.scenario import load_scenario, load_scenario_map, scenario_config
+
+    # Pure pursuit is blind to the unknown box on its path: the supervisor stops it (obstacle).
+    scn = load_scenario(DATA / "scenarios" / "paper_unknown_static.yaml")
+    cfg = scenario_config(scn, DATA / "sim.yaml")
+    grid = load_scenario_map(scn)
+    res = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg, "astar_pursuit"), 20.0)
+    s = res.summary
+    assert s.stop_events >= 1
+    assert sum(s.extra["stop_reasons"].values()) >= s.stop_events and s.extra["stop_reasons"].get("obstacle", 0) >= 1
+
+
+def test_runtime_counts_stop_events_per_reason(tmp_path):
+    import asyncio
+
+    from agv_runtime.control.safety import StopReason
+    from tests.runtime_rig import AppRig, wait_for
+
+    async def body():
+        async with AppRig(tmp_path, "mission.goal=[14.0, 8.0]") as rig:
+            assert await rig.driving(), "the robot never started driving"
+            rig.lidar.faults.stall_stream = True
+            assert await rig.until(lambda r: StopReason.STALE_SCAN in r.output.safety.reasons, 10.0) is not None
+            assert await wait_for(lambda: rig.app.counters.stop_reasons.get("stale_scan", 0) >= 1, 10.0)
+            counters = rig.app.diagnostics()["counters"]
+            assert counters["stop_reasons"]["stale_scan"] >= 1
+            assert counters["stop_events"] >= counters["stop_reasons"]["stale_scan"] >= 1
+            rig.lidar.faults.stall_stream = False
+    asyncio.run(body())
+
+
+def test_png_legend_names_unknown_obstacles_and_people(tmp_path):
+    from PIL import Image
+
+    from agv_runtime.devtools.sim.plot import plot_run
+    from agv_runtime.devtools.sim.scenario import load_scenario, load_scenario_map
+
+    scn = load_scenario(DEMO)
+    grid = load_scenario_map(scn)
+    png = plot_run(tmp_path / "demo.png", grid, world=scn.world(grid), start=(scn.start.x, scn.start.y),
+                   goals=scn.goals, t_end=12.0)
+    legend = Image.open(png).info["Legend"]
+    assert "unknown obstacle (not on the map)" in legend
+    assert "person's route" in legend and "person at t = 12.0 s" in legend
+
+
+def test_progress_speed_is_the_true_motion_over_a_window_not_one_bursty_step():
+    """Out of process the encoder positions arrive in bursts: per 10 ms world step the robot moves
+    0 or several steps' worth. The progress speed is the motion over the last second."""
+    from agv_runtime.devtools.sim.hil import track_motion
+
+    v, omega, dt = 0.5, 0.2, 0.01
+    track, x, y, th = [], 0.0, 0.0, 0.0
+    pending = 0.0
+    for k in range(300):
+        pending += dt
+        if k % 4 == 3:  # a burst every 4th step carries 40 ms of motion
+            x += v * pending * np.cos(th)
+            y += v * pending * np.sin(th)
+            th += omega * pending
+            pending = 0.0
+        track.append((k * dt, x, y, th))
+    steps = np.hypot(np.diff([p[1] for p in track]), np.diff([p[2] for p in track])) / dt
+    assert steps.max() > 3.5 * v  # what the old progress line showed
+    got_v, got_omega = track_motion(track)
+    assert got_v == pytest.approx(v, rel=0.06) and got_omega == pytest.approx(omega, rel=0.06)
+    # Reversing is negative.
+    back = [(t, -px, py, ph) for t, px, py, ph in track]
+    assert track_motion(back)[0] < 0.0
+    assert track_motion(track[:1]) == (0.0, 0.0)
+
+
+@pytest.mark.timeout(240)
+def test_remote_can_progress_speed_stays_within_v_max(tmp_path):
+    pytest.importorskip("can_remote", reason="python-can-remote is not installed")
+    from agv_runtime.devtools.sim.hil import run_hil
+    from agv_runtime.devtools.sim.scenario import load_scenario, scenario_config
+
+    scenario = Path(__file__).parent / "data" / "hil_short.yaml"
+    cfg = scenario_config(load_scenario(scenario), DATA / "sim.yaml")
+    seen = []
+    png = tmp_path / "where" / "i-asked.png"  # `agv sim --plot` in real time
+    res = run_hil(scenario, cfg, can_mode="remote", out_dir=tmp_path, progress=seen.append, png_path=png)
+    assert res.png_path == png and png.stat().st_size > 10_000
+    moving = [p.v for p in seen if p.v > 0.05]
+    assert moving, "the robot never moved"
+    assert max(p.v for p in seen) <= cfg.robot.v_max * 1.1, max(p.v for p in seen)
+    assert res.summary.path_length_m > 1.0

@@ -274,7 +274,8 @@ class RuntimeApp:
         c = self.counters
         counters = {"telegrams": c.telegrams, "can_rx": c.can_rx, "can_tx": c.can_tx,
                     "plans_started": c.plans_started, "plans_delivered": c.plans_delivered,
-                    "replans": c.replans, "stop_events": c.stop_events, "commands": c.commands,
+                    "replans": c.replans, "stop_events": c.stop_events, "stop_reasons": dict(c.stop_reasons),
+                    "commands": c.commands,
                     "drive_start_attempts": c.drive_start_attempts, "watchdog_pings": c.watchdog_pings}
         stats = self.stats.snapshot()
         recorder = None if self.recorder is None else self.recorder.status

@@ -152,6 +152,10 @@ class ControlLoop:
             log.info("%s", e)
         if self._was_allowed and not out.safety.allowed:
             self._counters.stop_events += 1
+            reasons = self._counters.stop_reasons
+            for r in out.safety.reasons:
+                name = str(getattr(r, "value", r))
+                reasons[name] = reasons.get(name, 0) + 1
         self._was_allowed = out.safety.allowed
         return TickFacts(
             index=self.tick_index, now=now, inputs=inp, output=out, scan_age=scan_age, frame=frame, new_scan=new_scan,

@@ -89,6 +89,8 @@ class RuntimeCounters:
     commands: int = 0
     watchdog_pings: int = 0
     stop_events: int = 0
+    # Per safety stop reason (its value, e.g. "stale_scan"): the stop events it was part of.
+    stop_reasons: dict = field(default_factory=dict)
     replans: int = 0
     errors: dict = field(default_factory=dict)
 

@@ -28,12 +28,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--fast", action="store_true",
                         help="lockstep in simulated time (deterministic, no sockets) instead of real-time HIL")
     parser.add_argument("--json", action="store_true", help="print only the summary as one JSON object")
-    parser.add_argument("--plot", metavar="OUT.png", help="write a PNG of map, planned path, key points and track")
-    parser.add_argument("--planner", choices=("hybrid", "astar_pursuit", "dwa"), default="hybrid",
-                        help="--fast only: the per-period planner inside the runtime (baselines for comparison)")
-    parser.add_argument("--can", choices=("virtual", "remote", "vcan"), default="virtual",
-                        help="HIL only: CAN transport to the mock drive (default: python-can virtual bus)")
-    parser.add_argument("--out-dir", metavar="DIR", help="HIL only: where the MCAP log and PNG go")
+    parser.add_argument("--plot", metavar="OUT.png",
+                        help="write a PNG of map, obstacles, people, planned path, key points and track "
+                             "(real time: also without --plot, into --out-dir)")
+    parser.add_argument("--planner", choices=("hybrid", "astar_pursuit", "dwa"), default=None,
+                        help="--fast only: the per-period planner inside the runtime (baselines for comparison; "
+                             "default hybrid)")
+    parser.add_argument("--can", choices=("virtual", "remote", "vcan"), default=None,
+                        help="real time only: CAN transport to the mock drive (default: python-can virtual bus)")
+    parser.add_argument("--out-dir", metavar="DIR",
+                        help="real time only: where the MCAP log and PNG go (default: ./sim-out)")
     parser.add_argument("--vda5050", metavar="HOST:PORT",
                         help="HIL only: a VDA 5050 master on this MQTT broker drives the robot (it starts at the "
                              "scenario's start, ignores its goal and waits for orders) until SIGTERM or --duration")
@@ -41,6 +45,56 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="with --vda5050: end the run after S seconds")
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
     add_config_arguments(parser)
+    # The simulator's default config is not the runtime's built-in defaults (add_config_arguments' text).
+    for action in parser._actions:
+        if action.dest == "config":
+            action.help = "YAML config file (default: the shipped sim.yaml, `agv config path sim.yaml`)"
+
+
+# Keys the simulator sets itself (agv_runtime.devtools.sim.hil.hil_config, the fast runner): a
+# --set or scenario `set:` of one would be silently ignored, so it is refused, naming what to use.
+SIM_OWNED: dict[str, str] = {
+    "recorder.dir": "the real-time run writes its log to --out-dir DIR (--fast writes none)",
+    "map.file": "the map is the scenario's `map:`",
+    "mission.initial_pose": "the start is the scenario's `start:`",
+    "mission.goal": "the goal is the scenario's `goal:` / `goals:`",
+    "lidar.host": "the simulated LMS111 runs on 127.0.0.1",
+    "lidar.port": "the simulated LMS111 listens on a free port",
+    "lidar.frequency": "the scan rate is the scenario's `lidar: {frequency}`",
+    "lidar.resolution": "the resolution is the scenario's `lidar: {resolution}`",
+    "can.interface": "the CAN transport is --can",
+    "can.channel": "the CAN channel is chosen per run (--can)",
+    "telemetry.enabled": "the real-time run always runs Zenoh (goals are sent over it)",
+    "telemetry.accept_commands": "the real-time run accepts commands (goals are sent over it)",
+    "telemetry.zenoh": "Zenoh runs on tcp/127.0.0.1 on a free port, no scouting",
+}
+
+
+def sim_owned(key: str) -> str | None:
+    """Why ``key`` (dotted) cannot be set in `agv sim`, or None when it can."""
+    for owned, why in SIM_OWNED.items():
+        if key == owned or key.startswith(owned + ".") or owned.startswith(key + "."):
+            return why
+    return None
+
+
+def check_flags(args) -> None:
+    """Refuse a flag or --set that this mode would ignore (one line)."""
+    if args.vda5050 is not None and args.fast:
+        raise CliError("--vda5050 runs in real time (HIL); leave out --fast")
+    if args.duration is not None and (args.vda5050 is None or not args.duration > 0):
+        raise CliError("--duration S (S > 0) goes with --vda5050")
+    if args.fast:
+        for flag, value in (("--can", args.can), ("--out-dir", args.out_dir)):
+            if value is not None:
+                raise CliError(f"{flag} is for the real-time run; --fast uses no CAN bus and writes no log")
+    elif args.planner is not None:
+        raise CliError("--planner goes with --fast (the real-time run is the unmodified runtime and its planner)")
+    for text in args.overrides:
+        key = text.partition("=")[0].strip()
+        why = sim_owned(key)
+        if why is not None:
+            raise CliError(f"--set {text}: agv sim sets {key} itself: {why}")
 
 
 def resolve_scenario(name: str) -> Path:
@@ -66,6 +120,9 @@ def load(args):
     path = resolve_scenario(args.scenario)
     try:
         scn = load_scenario(path)
+        for key, _ in scn.overrides:
+            if sim_owned(key) is not None:
+                raise ScenarioError(scn.path, f"set.{key}", f"agv sim sets {key} itself: {sim_owned(key)}")
         cfg = scenario_config(scn, args.config or DEFAULT_CONFIG, args.overrides)
         grid = load_scenario_map(scn)
         # Before running: a bad start or goal would end `goal_rejected` (fast) or idle to the
@@ -115,8 +172,9 @@ def print_summary(summary, scn, extra_lines=(), stream=sys.stdout, vda5050: bool
     print(f"scenario {scn.name}: {verdict}", file=stream)
     print(f"  time {s.time_s:.1f} s, path {s.path_length_m:.1f} m, min clearance {s.min_clearance_m:.3f} m, "
           f"ticks {s.ticks} (tick p50 {s.tick_ms_p50:.2f} ms, p99 {s.tick_ms_p99:.2f} ms)", file=stream)
-    print(f"  replans {s.replans}, stop events {s.stop_events}", file=stream)
     ex = s.extra or {}
+    why = ", ".join(f"{name} {n}" for name, n in (ex.get("stop_reasons") or {}).items())
+    print(f"  replans {s.replans}, stop events {s.stop_events}{f' ({why})' if why else ''}", file=stream)
     if "pose_rms_m" in ex:
         print(f"  pose error ({ex.get('localization', '?')}): RMS {ex['pose_rms_m']:.3f} m, "
               f"max {ex['pose_max_m']:.3f} m; end: {ex.get('end', '')}", file=stream)
@@ -133,10 +191,7 @@ def parse_broker(text: str) -> tuple[str, int]:
 
 
 def run(args: argparse.Namespace) -> int:
-    if args.vda5050 is not None and args.fast:
-        raise CliError("--vda5050 runs in real time (HIL); leave out --fast")
-    if args.duration is not None and (args.vda5050 is None or not args.duration > 0):
-        raise CliError("--duration S (S > 0) goes with --vda5050")
+    check_flags(args)
     broker = parse_broker(args.vda5050) if args.vda5050 is not None else None
     scn, cfg, grid = load(args)
     progress = None if (args.quiet or args.json) else ProgressLine()
@@ -156,7 +211,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_fast(args, scn, cfg, grid, progress):
     from agv_runtime.devtools.sim.fast import run_scenario_core
 
-    res = run_scenario_core(scn, cfg, grid, args.planner, progress=progress)
+    res = run_scenario_core(scn, cfg, grid, args.planner or "hybrid", progress=progress)
     lines = []
     if args.plot:
         lines.append(f"plot: {plot_result(args.plot, scn, grid, res, cfg)}")
@@ -193,8 +248,9 @@ def _run_hil(args, scn, cfg, progress, broker=None):
                   f"{app.grid.name!r}, topics {where}, broker {broker[0]}:{broker[1]}; waiting for orders",
                   file=sys.stderr, flush=True)
     try:
-        res = run_hil(scn, cfg, can_mode=args.can, out_dir=out_dir, progress=progress, realtime=True,
-                      vda5050=broker, duration=args.duration, on_ready=on_ready)
+        res = run_hil(scn, cfg, can_mode=args.can or "virtual", out_dir=out_dir, progress=progress, realtime=True,
+                      vda5050=broker, duration=args.duration, on_ready=on_ready,
+                      png_path=Path(args.plot) if args.plot else None)
     except HilError as exc:  # no vcan0, python-can-remote missing, a mock did not start
         raise CliError(str(exc)) from None
     lines = [f"mcap: {p}" for p in res.mcap_paths]

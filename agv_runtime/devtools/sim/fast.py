@@ -382,6 +382,7 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     replans = stop_events = slowed = 0
     had_reason = False
     reason_ticks: dict[str, int] = {}
+    stop_reasons: dict[str, int] = {}  # per reason: the stop events it was part of
     plan_ms: list[float] = []
     n_ticks = int(math.floor(time_limit / T + 1e-9))
     end = "time_limit"
@@ -429,6 +430,8 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
             slowed += cap < abs(out.planner_command.v)
         if reasons and not had_reason:
             stop_events += 1
+            for r in reasons:
+                stop_reasons[r.value] = stop_reasons.get(r.value, 0) + 1
         had_reason = bool(reasons)
         for r in reasons:
             reason_ticks[r.value] = reason_ticks.get(r.value, 0) + 1
@@ -501,7 +504,8 @@ def run_core(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], 
     extra = {"planner": settings.planner, "end": end, "goals_reached": len(goal_times),
              "failure": core.failure,
              "localization": cfg.localization.method, **pose_error_stats(P, E),
-             "stop_reason_ticks": dict(sorted(reason_ticks.items())), "field_slowdown_ticks": slowed,
+             "stop_reason_ticks": dict(sorted(reason_ticks.items())),
+             "stop_reasons": dict(sorted(stop_reasons.items())), "field_slowdown_ticks": slowed,
              "plan_ms_max": max(plan_ms, default=0.0), "slip_events": corrupt.slip_events,
              "failure_reason": failure, **collision_extra(plant.contact_info)}
     summary = SimSummary(

@@ -117,6 +117,35 @@ def hil_config(cfg: Config, scn: Scenario, *, lidar_port: int, can_interface: st
     )
 
 
+# The progress line's speed is the true motion over this long (s). Per world step it is not: out
+# of process the encoder positions arrive in TPDO bursts (every 20 ms, bunched further by the
+# websocket of python-can-remote), so one 10 ms step sees 0 and the next 2-4x the real speed
+# (0.90 m/s shown at v_max 0.5; the travelled distance itself is exact).
+PROGRESS_WINDOW = 1.0
+
+
+def track_motion(track: list, window: float = PROGRESS_WINDOW) -> tuple[float, float]:
+    """(v m/s, omega rad/s) of the true motion over the last ``window`` s of ``track``, a list
+    of (t, x, y, theta): v = the forward (heading-projected) displacement per second, signed
+    (reversing is negative); omega = the heading change per second. (0, 0) before two samples."""
+    if len(track) < 2:
+        return 0.0, 0.0
+    t_end = track[-1][0]
+    k = len(track) - 1
+    while k > 0 and t_end - track[k - 1][0] <= window:
+        k -= 1
+    k = min(k, len(track) - 2)
+    seg = np.asarray(track[k:], dtype=np.float64)
+    span = seg[-1, 0] - seg[0, 0]
+    if span <= 0.0:
+        return 0.0, 0.0
+    d = np.diff(seg[:, 1:3], axis=0)
+    heading = seg[:-1, 3]
+    forward = float(np.sum(d[:, 0] * np.cos(heading) + d[:, 1] * np.sin(heading)))
+    turn = float(np.sum(np.angle(np.exp(1j * np.diff(seg[:, 3])))))
+    return forward / span, turn / span
+
+
 # ----------------------------------------------------------------------------- wheel sources
 class _InProcessWheels:
     """Wheel speeds (rad/s, + forward) read from an in-process MockDrive's motors."""
@@ -261,7 +290,7 @@ def _start_can(mode: str, cfg: Config, procs: list):
 def run_hil(scenario: Union[Scenario, str, Path], cfg: Optional[Config] = None, can_mode: str = "virtual",
             out_dir: Union[str, Path] = "sim_out", progress: Optional[Callable[[HilProgress], None]] = None,
             realtime: bool = True, vda5050: Optional[tuple[str, int]] = None, duration: Optional[float] = None,
-            on_ready: Optional[Callable[[Any], None]] = None) -> HilResult:
+            on_ready: Optional[Callable[[Any], None]] = None, png_path: Optional[Union[str, Path]] = None) -> HilResult:
     """Run ``scenario`` in real time against the mocks; see the module docstring.
 
     ``cfg``: the runtime config (default: config/sim.yaml plus the scenario's ``set:``); the run
@@ -272,7 +301,8 @@ def run_hil(scenario: Union[Scenario, str, Path], cfg: Optional[Config] = None, 
     ``vda5050`` = (broker host, port): a VDA 5050 master drives the robot instead of the
     scenario's goals (ignored): it starts at the scenario's start and waits for orders; the run
     ends on SIGTERM/SIGINT (when called from the main thread), after ``duration`` s, or at a
-    collision. ``on_ready(app)`` is called once the runtime ticks.
+    collision. ``on_ready(app)`` is called once the runtime ticks. ``png_path``: where the PNG
+    goes (default ``out_dir/<scenario>_hil.png``).
     """
     if not realtime:
         raise ValueError("run_hil runs in real time; use agv_runtime.devtools.sim.fast for lockstep simulated time")
@@ -283,11 +313,12 @@ def run_hil(scenario: Union[Scenario, str, Path], cfg: Optional[Config] = None, 
         cfg = scenario_config(scn, default_sim_config())
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return asyncio.run(_run(scn, cfg, can_mode, out_dir, progress, vda5050, duration, on_ready))
+    png = Path(png_path) if png_path is not None else out_dir / f"{scn.name}_hil.png"
+    return asyncio.run(_run(scn, cfg, can_mode, out_dir, progress, vda5050, duration, on_ready, png))
 
 
 async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, progress, vda5050=None,
-               duration: Optional[float] = None, on_ready=None) -> HilResult:
+               duration: Optional[float] = None, on_ready=None, png_path: Optional[Path] = None) -> HilResult:
     from agv_runtime.runtime.app import RuntimeApp
     from agv_runtime.devtools.mock_lidar import MockLms111
 
@@ -382,6 +413,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         stop_events=int(app.counters.stop_events),
         extra={"goals_reached": len(goal_times), "collision_moving": truth.get("collision_moving"),
                "can_mode": can_mode, "overruns": stats["overruns"],
+               "stop_reasons": dict(sorted(app.counters.stop_reasons.items())),
                "jitter_ms_p99": stats["jitter_ms"]["p99"], "scan_age_ms_p99": stats["scan_age_ms"]["p99"],
                "recorder_dropped": app.recorder.status.dropped if app.recorder else 0},
     )
@@ -391,7 +423,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         from agv_runtime.devtools.sim.plot import plot_run
 
         plan = app.plan_path
-        png = plot_run(out_dir / f"{scn.name}_hil.png", grid, world=world,
+        png = plot_run(png_path or out_dir / f"{scn.name}_hil.png", grid, world=world,
                        planned_path_xy=None if plan is None else plan[0], key_points_xy=None if plan is None else plan[1],
                        track_xy=track[:, 1:3], start=(scn.start.x, scn.start.y), goals=scn.goals if vda5050 is None else [],
                        contact_xy=None if contact is None else contact[1:], robot_radius=cfg.robot.radius,
@@ -456,8 +488,7 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                 if progress is not None and now >= next_progress:
                     next_progress = now + 0.5
                     rep = ticks["last"]
-                    speed = 0.5 * geom.wheel_radius * (state.left_rad_s + state.right_rad_s)
-                    omega = geom.wheel_radius * (state.right_rad_s - state.left_rad_s) / geom.track_width
+                    speed, omega = track_motion(track)
                     progress(Progress(t, 0, math.nan, speed, omega,
                                       "starting" if rep is None else rep.output.safety.health.value,
                                       "starting" if rep is None else rep.output.mode))
@@ -498,8 +529,7 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
             if progress is not None and now >= next_progress:
                 next_progress = now + 0.5
                 rep = ticks["last"]
-                speed = 0.5 * geom.wheel_radius * (state.left_rad_s + state.right_rad_s)
-                omega = geom.wheel_radius * (state.right_rad_s - state.left_rad_s) / geom.track_width
+                speed, omega = track_motion(track)
                 progress(Progress(t, goal_idx, dist, speed, omega,
                                   "starting" if rep is None else rep.output.safety.health.value,
                                   "starting" if rep is None else rep.output.mode))

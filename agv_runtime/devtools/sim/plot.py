@@ -45,17 +45,20 @@ def plot_run(
     ax.imshow(shade, cmap="gray", vmin=0.0, vmax=1.0, origin="lower", extent=(x0, x1, y0, y1),
               interpolation="nearest")
     if world is not None:
-        for b in world.boxes:
-            ax.add_patch(Polygon(b.corners(), closed=True, color="tab:red", alpha=0.8))
-        for c in world.circles:
-            ax.add_patch(Circle(c.center, c.radius, color="tab:red", alpha=0.8))
+        unknown = "unknown obstacle (not on the map)"
+        shapes = [Polygon(b.corners(), closed=True) for b in world.boxes]
+        shapes += [Circle(c.center, c.radius) for c in world.circles]
+        for n, patch in enumerate(shapes):
+            patch.set(color="tab:red", alpha=0.8, label=unknown if n == 0 else None)
+            ax.add_patch(patch)
         for n, d in enumerate(world.dynamic):
             route = d._pts
             ax.plot(route[:, 0], route[:, 1], ":", color="tab:purple", lw=1.2,
-                    label="dynamic obstacle route" if n == 0 else None)
+                    label="person's route (moving obstacle)" if n == 0 else None)
             if t_end is not None:
                 p = d.position(t_end)
-                ax.add_patch(Circle((p[0], p[1]), d.radius, color="tab:purple", alpha=0.7))
+                ax.add_patch(Circle((p[0], p[1]), d.radius, color="tab:purple", alpha=0.7,
+                                    label=f"person at t = {t_end:.1f} s" if n == 0 else None))
     if planned_path_xy is not None and len(planned_path_xy):
         p = np.asarray(planned_path_xy)
         ax.plot(p[:, 0], p[:, 1], "-", color="tab:blue", lw=1.5, label="planned path (safe A*)")
@@ -85,6 +88,7 @@ def plot_run(
     fig.tight_layout()
     out = Path(out_png)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out, dpi=dpi)
+    # The legend's entries as PNG text too, so a test (or a script) can see what the figure names.
+    fig.savefig(out, dpi=dpi, metadata={"Legend": "; ".join(labels)})
     plt.close(fig)
     return out
