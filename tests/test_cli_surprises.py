@@ -274,3 +274,77 @@ def test_remote_can_progress_speed_stays_within_v_max(tmp_path):
     assert moving, "the robot never moved"
     assert max(p.v for p in seen) <= cfg.robot.v_max * 1.1, max(p.v for p in seen)
     assert res.summary.path_length_m > 1.0
+
+
+def _readme_commands() -> list[str]:
+    """The cmd/* keys the README's Zenoh table documents as 'you put'."""
+    import re
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    return re.findall(r"^\| `agv/<id>/cmd/(\w+)` \| you put \|", readme, flags=re.M)
+
+
+def test_the_readme_documents_the_commands_the_robot_subscribes_to():
+    assert set(_readme_commands()) == {"goal", "stop", "release", "initial_pose"}
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI to make test certificates")
+def test_mtls_acl_lets_the_dispatcher_send_every_documented_command_and_no_one_else(tmp_path):
+    """The shipped mtls-acl.json5 on a loopback port: each documented cmd/* key from the
+    dispatcher arrives; the same from an observer (fleet-monitor) or another robot (robot2) is
+    dropped by Zenoh."""
+    import asyncio
+    import dataclasses
+    import json
+
+    from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
+    from agv_runtime.devtools.loopback import free_port
+    from agv_runtime.telemetry import Telemetry
+    from agv_runtime.telemetry.commands import (GoalCommand, InitialPoseCommand, ReleaseCommand,
+                                                StopCommand)
+    from agv_runtime.localization.initial_pose import parse_initial_pose
+    from tests.test_telemetry import _connected, _make_certs, _tls_client
+
+    _make_certs(tmp_path, ["robot1", "dispatcher", "fleet-monitor", "robot2"])
+    port = free_port()
+    text = (DATA / "zenoh" / "mtls-acl.json5").read_text()
+    text = (text.replace("tls/agv1.robots.example:7447", f"tls/localhost:{port}")
+            .replace("/etc/agv/zenoh/robot.", str(tmp_path / "robot1") + ".")
+            .replace("/etc/agv/zenoh/ca.pem", str(tmp_path / "ca.pem")))
+    conf = tmp_path / "robot.json5"
+    conf.write_text(text)
+    cfg = dataclasses.replace(TelemetryConfig(robot_id="robot1", accept_commands=True),
+                              zenoh=ZenohSessionConfig(config_file=str(conf)))
+    payloads = {"goal": {"x": 1.0, "y": 2.0}, "stop": {"reason": "acl test"}, "release": {},
+                "initial_pose": {"x": 3.0, "y": 4.0, "theta": 0.5, "rough": False}}
+    kinds = {"goal": GoalCommand, "stop": StopCommand, "release": ReleaseCommand, "initial_pose": InitialPoseCommand}
+    documented = _readme_commands()
+    assert set(documented) <= set(payloads)
+
+    async def main():
+        with Telemetry(cfg, initial_pose_parser=parse_initial_pose) as tel:
+            dispatcher = _tls_client(tmp_path, "dispatcher", port)
+            others = [_tls_client(tmp_path, "fleet-monitor", port), _tls_client(tmp_path, "robot2", port)]
+            try:
+                await _connected(tel, dispatcher, "agv/robot1/state")
+                await _connected(tel, others[0], "agv/robot1/state")  # the observer does see state
+                for name in documented:
+                    body = json.dumps(payloads[name])
+                    for other in others:
+                        other.put(f"agv/robot1/cmd/{name}", body)
+                    await asyncio.sleep(0.3)
+                    dispatcher.put(f"agv/robot1/cmd/{name}", body)
+                    cmd = await asyncio.wait_for(tel.commands.get(), 8.0)
+                    assert isinstance(cmd, kinds[name]), (name, cmd)
+                    if name == "initial_pose":
+                        assert (cmd.x, cmd.y, cmd.theta) == (3.0, 4.0, 0.5)
+                # Whatever the others sent would have been queued before the dispatcher's.
+                await asyncio.sleep(0.5)
+                assert tel.commands.empty()
+                assert tel.rejected == 0  # dropped by Zenoh: the robot never saw them
+            finally:
+                dispatcher.close()
+                for other in others:
+                    other.close()
+
+    asyncio.run(main())
