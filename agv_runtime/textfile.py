@@ -14,16 +14,18 @@ class TextFileError(ValueError):
     """The file cannot be read as UTF-8 text; ``str()`` is one line without the path."""
 
 
-def read_text(path: str | Path) -> str:
-    """The UTF-8 text of ``path``; :class:`TextFileError` when unreadable or not text."""
+def read_text(path: str | Path, what: str = "file") -> str:
+    """The UTF-8 text of ``path``; :class:`TextFileError` when unreadable or not text, its
+    message naming the file as ``what`` ("cannot read map file: ...")."""
     try:
         data = Path(path).read_bytes()
     except OSError as exc:
-        raise TextFileError(f"cannot read: {exc.strerror or exc}") from None
+        raise TextFileError(f"cannot read {what}: {exc.strerror or exc}") from None
     try:
         return data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise TextFileError(f"not a text file (byte offset {exc.start} is not UTF-8: 0x{data[exc.start]:02x})") from None
+        raise TextFileError(f"{what} is not a text file (byte offset {exc.start} is not UTF-8: "
+                            f"0x{data[exc.start]:02x})") from None
 
 
 def yaml_error_line(exc: BaseException) -> str:

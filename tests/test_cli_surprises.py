@@ -348,3 +348,59 @@ def test_mtls_acl_lets_the_dispatcher_send_every_documented_command_and_no_one_e
                     other.close()
 
     asyncio.run(main())
+
+
+README = Path(__file__).resolve().parents[1] / "README.md"
+
+
+def test_readme_never_points_at_files_a_clone_does_not_have():
+    text = README.read_text()
+    assert "../shared" not in text and "shared/design" not in text
+
+
+def test_readme_says_exactly_which_commands_take_config_and_set():
+    """The README lists them by name; each listed command's parser has both options, each
+    other command's (bench: before NAME) has neither."""
+    import argparse
+    import importlib
+    import re
+
+    from agv_runtime.cli import COMMANDS
+
+    text = " ".join(README.read_text().split())
+    m = re.search(r"Commands that take `--config FILE` and `--set`: (.*?); `agv config show`", text)
+    assert m, "the README's sentence on --config/--set is gone"
+    listed = set(re.findall(r"`agv ([\w-]+)`", m.group(1)))
+    for name, (module, _) in COMMANDS.items():
+        parser = argparse.ArgumentParser(add_help=False)
+        importlib.import_module(module).add_arguments(parser)
+        opts = {o for a in parser._actions for o in a.option_strings}
+        if name == "config":  # `show` takes --set on its own parser
+            continue
+        has = {"--config", "--set"} <= opts
+        assert has == (name in listed), (name, opts)
+
+
+def test_monitor_plain_line_looks_like_the_readme_example():
+    import re
+
+    from agv_runtime.devtools.monitor.fleet import RobotStatus
+    from agv_runtime.devtools.monitor.render import log_line
+
+    example = re.search(r"^08:36:16\.607 r1 .*$", README.read_text(), flags=re.M).group(0)
+    r = RobotStatus("r1", alive=True, state_at=0.0, state={
+        "pose": {"x": 1.25, "y": -0.5, "theta": 1.5707963}, "velocity": {"v": 0.4, "omega": -0.1},
+        "mode": "driving", "planner_status": "tracking", "health": {"state": "ok", "allowed": True}})
+    assert log_line(r, 0.5, "08:36:16.607") == example
+    idle = RobotStatus("r1", alive=True, state_at=0.0, state={"mode": "idle", "planner_status": "idle"})
+    assert "mode=idle/idle" in log_line(idle, 0.5)  # what a robot without a goal shows (README)
+    assert "`mode=idle/idle`" in README.read_text()
+
+
+def test_agv_run_without_a_map_names_a_shipped_map_that_exists_from_anywhere(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "agv_runtime", "run", "--seconds", "1"], cwd=tmp_path,
+                       capture_output=True, text=True, timeout=120)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1, r.stderr
+    hint = lines[0].split("--set map.file=", 1)[1].strip()
+    assert Path(hint).is_absolute() and Path(hint).is_file(), hint

@@ -1,5 +1,5 @@
-"""`agv config list | path [NAME] | show NAME|FILE [--set KEY=VALUE ...]`: the shipped files and
-the effective config.
+"""`agv config list | path [NAME] | show NAME|FILE [--set KEY=VALUE ...] | reference [--update FILE]`:
+the shipped files, the effective config and the config reference.
 
 * ``list``: every file shipped with the package (configs, maps, scenarios, Zenoh examples, the
   systemd unit), relative to the data folder, one per line.
@@ -8,6 +8,9 @@ the effective config.
 * ``show NAME|FILE``: the merged, validated config (the file + ``--set``, every key, defaults
   filled in) as YAML, path keys made absolute, so the output can be copied to e.g.
   /etc/agv/robot.yaml and loads back to the same config.
+* ``reference``: every config key (default, valid values, meaning) as the README's Markdown
+  tables, generated from the fields' ``spec(doc=...)`` (:mod:`agv_runtime.config.reference`);
+  ``--update FILE`` rewrites the generated blocks of FILE (the README) in place instead.
 
 An unknown name, an unreadable or binary file or a bad key: one line, exit code 2.
 """
@@ -34,6 +37,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     s.add_argument("source", metavar="NAME|FILE", help="a shipped config (robot.yaml, sim.yaml) or a YAML file")
     s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override one config key; the value is parsed as YAML (repeatable)")
+    r = sub.add_parser("reference", help="every config key as the README's Markdown tables (from spec(doc=...))",
+                       description="every config key as the README's Markdown tables (from spec(doc=...))")
+    r.add_argument("--update", metavar="FILE",
+                   help="rewrite the generated blocks of FILE (e.g. README.md) instead of printing")
 
 
 def shipped_path(name: str) -> Path:
@@ -58,8 +65,36 @@ def run(args: argparse.Namespace) -> int:
             print(name)
     elif args.action == "path":
         print(data_dir() if args.name is None else shipped_path(args.name))
+    elif args.action == "reference":
+        return reference(args.update)
     else:
         print(show(_source(args.source), args.overrides), end="")
+    return 0
+
+
+def reference(update: str | None) -> int:
+    """Print the config reference, or rewrite the generated blocks of file ``update``."""
+    from agv_runtime.config import reference as ref
+    from agv_runtime.textfile import TextFileError, read_text
+
+    if update is None:
+        print(ref.markdown(), end="")
+        return 0
+    try:
+        text = read_text(update, "file")
+    except TextFileError as exc:
+        raise CliError(f"{update}: {exc}") from None
+    try:
+        new = ref.update(text)
+    except ValueError as exc:
+        raise CliError(f"{update}: {exc}") from None
+    changed = ref.differences(text)
+    if new != text:
+        try:
+            Path(update).write_text(new)
+        except OSError as exc:
+            raise CliError(f"{update}: cannot write: {exc.strerror or exc}") from None
+    print(f"{update}: {len(changed)} block(s) updated" + (f" ({', '.join(changed)})" if changed else ""))
     return 0
 
 

@@ -225,9 +225,9 @@ def apply_override(raw: dict, key: str, value: Any) -> None:
 
 def load_yaml_file(path: Path) -> dict:
     try:
-        text = read_text(path)
+        text = read_text(path, "config file")
     except TextFileError as exc:
-        raise ConfigError("", f"config file: {exc}", source=str(path)) from None
+        raise ConfigError("", str(exc), source=str(path)) from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

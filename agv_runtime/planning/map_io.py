@@ -143,9 +143,9 @@ def save_map(grid: GridMap, yaml_path, image_name: str | None = None, occupied_t
 
 def _read_yaml(path: Path) -> dict:
     try:
-        text = read_text(path)
+        text = read_text(path, "map file")
     except TextFileError as exc:  # e.g. the PGM given instead of its YAML
-        raise MapError(path, f"map file (map_server YAML expected): {exc}") from None
+        raise MapError(path, f"{exc}; a map_server YAML is expected") from None
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:

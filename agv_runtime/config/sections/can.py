@@ -17,7 +17,11 @@ from agv_runtime.config.loader import ConfigError, spec
 @dataclass(frozen=True)
 class CanConfig:
     # python-can's udp_multicast is deliberately not offered (loopback-only rule).
-    interface: Literal["socketcan", "slcan", "virtual", "remote"] = spec("virtual", doc="python-can interface")
+    interface: Literal["socketcan", "slcan", "virtual", "remote"] = spec(
+        "virtual",
+        doc="python-can interface: socketcan (can0, vcan0), slcan (USB-CAN adapter, via pyserial), virtual "
+            "(in-process, tests), remote (python-can-remote); udp_multicast is refused (loopback-only rule)",
+    )
     channel: str = spec("agv", doc="bus channel: can0/vcan0, a serial port, a virtual channel name, or ws://127.0.0.1:PORT/")
     bitrate: int = spec(500000, gt=0, doc="bit rate (bit/s); socketcan takes it from `ip link`, slcan sets it")
     slcan_sleep_after_open: float = spec(0.5, ge=0.0, le=10.0, doc="slcan: seconds to wait after opening the serial port")
@@ -31,7 +35,11 @@ class CanConfig:
 
 @dataclass(frozen=True)
 class DrivesConfig:
-    profile: Literal["cia402", "zlac8015d"] = spec("cia402", doc="cia402: one node per wheel; zlac8015d: one node, sub 1 left / 2 right")
+    profile: Literal["cia402", "zlac8015d"] = spec(
+        "cia402",
+        doc="cia402: one node per wheel, standard objects at sub 0; zlac8015d: one node, sub 1 left / 2 "
+            "right, 0x60FF in rpm, 0x606C in 0.1 rpm, ramps in ms, 0x2000 comm-loss time",
+    )
     left_node_id: int = spec(1, ge=1, le=127, doc="cia402: left wheel node id")
     right_node_id: int = spec(2, ge=1, le=127, doc="cia402: right wheel node id")
     node_id: int = spec(1, ge=1, le=127, doc="zlac8015d: the single node id")
@@ -41,7 +49,11 @@ class DrivesConfig:
     encoder_cpr: int = spec(4096, gt=0, doc="encoder counts per motor revolution (0x6064 units)")
     left_polarity: int = spec(1, doc="+1 or -1: sign from + drive rpm to + robot-forward wheel motion, left")
     right_polarity: int = spec(-1, doc="+1 or -1, right (mirrored mounting: -1)")
-    max_motor_rpm: float = spec(1000.0, gt=0.0, doc="motor speed limit (rpm); ZLAC8015D 0x2008 max 1000")
+    max_motor_rpm: float = spec(
+        1000.0, gt=0.0,
+        doc="motor speed limit (rpm); beyond it both wheels are scaled by one factor (curvature kept); the "
+            "ZLAC8015D's 0x2008 allows at most 1000",
+    )
     velocity_command_scale: float = spec(1.0, gt=0.0, doc="cia402: 0x60FF units per motor rpm (zlac8015d: fixed 1 rpm)")
     velocity_feedback_scale: float = spec(1.0, gt=0.0, doc="cia402: 0x606C units per motor rpm (zlac8015d: fixed 0.1 rpm)")
     accel_rpm_s: float = spec(2000.0, gt=0.0, doc="cia402: 0x6083 profile acceleration (motor rpm/s, scaled by velocity_command_scale)")
@@ -52,7 +64,11 @@ class DrivesConfig:
     heartbeat_loss_factor: float = spec(2.5, ge=1.5, le=10.0, doc="drive declared lost after this many heartbeat periods of silence")
     startup_timeout: float = spec(2.0, gt=0.0, le=60.0, doc="a drive never heard within this time (s) after NMT start is a fault")
     sdo_timeout: float = spec(0.3, gt=0.0, le=10.0, doc="SDO response timeout (s)")
-    state_timeout: float = spec(1.0, gt=0.0, le=30.0, doc="timeout (s) for each CiA 402 state step to show on the statusword")
+    state_timeout: float = spec(
+        1.0, gt=0.0, le=30.0,
+        doc="timeout (s) for each CiA 402 step (controlword 0x06, 0x07, 0x0F, fault reset) to show on the "
+            "statusword",
+    )
     command_timeout: float = spec(0.3, gt=0.0, le=10.0, doc="no command_wheels call within this time (s): wheels commanded to zero")
     rpdo_period: float = spec(0.05, gt=0.0, le=1.0, doc="the velocity RPDO is re-sent at least this often (s) to keep the drive's comm watchdog fed")
     tpdo_period_ms: int = spec(20, ge=1, le=1000, doc="TPDO event timer (ms) for statusword, velocity and position feedback")

@@ -15,7 +15,11 @@ LMS111_RESOLUTIONS = (0.25, 0.5)  # degrees
 class LidarConfig:
     host: str = spec("127.0.0.1", doc="device address (the LMS111 factory default is 192.168.0.1)")
     port: int = spec(2111, ge=1, le=65535, doc="TCP port (2111 CoLa A, 2112 CoLa B)")
-    dialect: Literal["cola-a", "cola-b"] = spec("cola-a", doc="CoLa dialect the device's port speaks")
+    dialect: Literal["cola-a", "cola-b"] = spec(
+        "cola-a",
+        doc="the CoLa dialect the device's port speaks (2111: cola-a, 2112: cola-b); a wrong dialect gets no "
+            "answer (reply timeout)",
+    )
     frequency: float = spec(50.0, doc="scan frequency (Hz): 25 or 50")
     resolution: float = spec(0.5, doc="angular resolution (degrees): 0.25 or 0.5")
     apply_scan_config: bool = spec(True, doc="set frequency/resolution with mLMPsetscancfg when the device differs")

@@ -15,7 +15,10 @@ from agv_runtime.config.loader import ConfigError, spec
 class TrackingConfig:
     """`perception.tracking.*`: clustering, constant-velocity Kalman tracks, the moving flag."""
 
-    enabled: bool = spec(True, doc="track the returns the map does not explain (tracks on TickOutput, MCAP, Zenoh)")
+    enabled: bool = spec(
+        True,
+        doc="track the returns the map does not explain (TickOutput.tracks, MCAP /tracks, Zenoh state tracks)",
+    )
     max_range: float = spec(
         10.0, gt=0.0,
         doc="obstacles whose centre is farther than this from the robot are not tracked (returns up to "
@@ -30,19 +33,27 @@ class TrackingConfig:
     )
     jump_ratio: float = spec(0.05, ge=0.0, doc="range-adaptive part of the split threshold (m per m of range)")
     max_gap_beams: int = spec(
-        6, ge=0, doc="a cluster continues across at most this many skipped beams (explained, invalid or nearer)"
+        6, ge=0,
+        doc="a cluster continues across at most this many skipped beams (explained, no return, or something "
+            "nearer in front)",
     )
     min_points: int = spec(3, ge=1, doc="clusters with fewer returns are dropped")
     max_extent: float = spec(
-        1.2, gt=0.0, doc="clusters whose bounding box diagonal exceeds this are static structure, not tracked (m)"
+        1.2, gt=0.0,
+        doc="clusters with a larger bounding-box diagonal are static structure (for the obstacle memory), not "
+            "tracked (m)",
     )
     min_radius: float = spec(0.1, gt=0.0, doc="smallest obstacle radius a cluster is given (m)")
     max_radius: float = spec(0.6, gt=0.0, doc="largest obstacle radius a cluster is given (m)")
     measurement_std: float = spec(
-        0.08, gt=0.0, doc="1-sigma error of a cluster centre, per axis, pose error included (m)"
+        0.08, gt=0.0,
+        doc="1-sigma error of a cluster centre per axis, pose error included (m); a partly hidden cluster "
+            "counts with sqrt(measurement_std^2 + radius^2)",
     )
     accel_noise: float = spec(
-        0.5, gt=0.0, doc="process noise: spectral density q of the white-noise acceleration (m^2/s^3)"
+        0.5, gt=0.0,
+        doc="process noise: spectral density q of the white-noise acceleration of the constant-velocity model "
+            "(m^2/s^3)",
     )
     init_speed_std: float = spec(1.0, gt=0.0, doc="1-sigma of a new track's velocity, per axis (m/s)")
     gate_chi2: float = spec(
@@ -52,8 +63,8 @@ class TrackingConfig:
     confirm_hits: int = spec(3, ge=1, doc="a tentative track is confirmed after this many associated scans")
     tentative_misses: int = spec(
         2, ge=1,
-        doc="a tentative track, or one the LiDAR sees through (every beam across its middle returns from beyond its centre), is deleted "
-            "after this many consecutive misses",
+        doc="a tentative track, or one the LiDAR sees through (every beam across the middle half of its disk "
+            "returns from beyond its centre), is deleted after this many consecutive misses",
     )
     max_misses: int = spec(
         15, ge=1, doc="a confirmed, occluded track coasts through at most this many consecutive missed scans"
@@ -69,9 +80,13 @@ class TrackingConfig:
     still_speed: float = spec(0.08, ge=0.0, doc="a moving track stops being moving below this speed... (m/s)")
     still_time: float = spec(1.0, ge=0.0, doc="...held for this long (s)")
     radius_smoothing: float = spec(
-        0.3, gt=0.0, le=1.0, doc="weight of a new cluster radius in a track's radius (exponential average)"
+        0.3, gt=0.0, le=1.0,
+        doc="weight of a new (whole) cluster's radius in the track's radius (exponential average)",
     )
-    max_tracks: int = spec(64, ge=1, doc="at most this many tracks; further clusters start none")
+    max_tracks: int = spec(
+        64, ge=1,
+        doc="at most this many tracks (a map-less cluttered floor); further clusters start none",
+    )
     predict_horizon: float = spec(2.5, gt=0.0, doc="Tracker.predict: how far ahead (s)")
     predict_dt: float = spec(0.25, gt=0.0, doc="Tracker.predict: time step of the predicted centres (s)")
     predict_sigma: float = spec(

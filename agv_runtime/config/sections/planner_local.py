@@ -83,10 +83,11 @@ class LocalPlannerConfig:
     )
     near_field_range: float = spec(1.0, gt=0.0, doc="range (m) of the near-field disk check")
     safety_margin: float = spec(
-        0.10,
-        ge=0.0,
-        doc="margin (m) clearance_limit and near_field keep outside the safety stop zone (respect_stop_zone) "
-        "or around the robot disk (without it)",
+        0.10, ge=0.0,
+        doc="margin (m) the planner keeps outside the safety stop zone: the clearance disk of near_field and "
+            "clearance_limit is robot.radius + safety.lateral_margin + this, and clearance_limit brings v to "
+            "0 at safety.stop_distance + this of free travel (with respect_stop_zone false: disk robot.radius "
+            "+ this, v = 0 at contact)",
     )
     respect_stop_zone: bool = spec(
         True,

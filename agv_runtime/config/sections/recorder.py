@@ -10,10 +10,10 @@ from agv_runtime.config.loader import ConfigError, spec
 
 @dataclass(frozen=True)
 class RecorderConfig:
-    enabled: bool = spec(True)
+    enabled: bool = spec(True, doc="record MCAP logs at all (false: no recorder, no log folder)")
     dir: str = spec("logs", doc="directory for MCAP files (relative: to the config file's folder)")
     prefix: str = spec("agv", doc="file names are <prefix>_<UTC date-time>_<seq>.mcap")
-    compression: Literal["zstd", "lz4", "none"] = spec("zstd", doc="chunk compression")
+    compression: Literal["zstd", "lz4", "none"] = spec("zstd", doc="chunk compression of the MCAP files")
     chunk_size: int = spec(
         256 * 1024, ge=1024, le=64 * 1024 * 1024,
         doc="a chunk is closed once it holds this many uncompressed bytes",
@@ -26,8 +26,9 @@ class RecorderConfig:
     max_file_seconds: float = spec(600.0, gt=0.0, doc="rotate to a new file after this long (s)")
     min_free_bytes: int = spec(
         100 * 1024 * 1024, ge=0,
-        doc="below this much free disk the oldest own files are deleted; if that is not enough, recording "
-            "pauses (alarm) and resumes in a new file once there is space again",
+        doc="below this much free disk (never less than the ~1.2 MB needed to finish the open file) the "
+            "oldest own files are deleted; if that is not enough, recording pauses with an alarm and resumes "
+            "in a new file when there is room (bytes)",
     )
     retention_bytes: int = spec(
         32 * 1024 ** 3, ge=0,
@@ -42,7 +43,10 @@ class RecorderConfig:
         5.0, ge=0.05, le=3600.0,
         doc="while recording is paused by a write error or a full disk, try again this often (s)",
     )
-    queue_size: int = spec(4096, ge=16, doc="messages buffered for the writer thread; beyond it they are dropped")
+    queue_size: int = spec(
+        4096, ge=16,
+        doc="messages buffered for the writer thread; beyond it they are dropped and counted (per topic)",
+    )
     essential_reserve: int = spec(
         16384, ge=0,
         doc="extra queue room only /runtime/tick, /lidar/telegram and /can/rx may use, so replay inputs are not dropped",

@@ -85,8 +85,9 @@ class FieldsConfig:
 class SafetyConfig:
     stop_distance: float = spec(
         0.15, ge=0.0,
-        doc="fields disabled: a return the robot's disk would touch within this much straight-ahead travel stops it (m); "
-            "the local planner's clearance stand-off derives from it either way",
+        doc="with safety.fields.enabled false: a return the robot's disk (widened by lateral_margin) would "
+            "touch within this much straight-ahead travel stops it (m); the local planner's clearance "
+            "stand-off derives from it either way (planner.local.respect_stop_zone)",
     )
     lateral_margin: float = spec(
         0.05, ge=0.0,

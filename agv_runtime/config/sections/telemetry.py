@@ -17,7 +17,10 @@ class ZenohTlsConfig:
     certificate: Optional[str] = spec(None, doc="this robot's certificate (PEM), for listening and connecting")
     private_key: Optional[str] = spec(None, doc="this robot's private key (PEM)")
     enable_mtls: bool = spec(False, doc="require and verify client certificates")
-    verify_name_on_connect: bool = spec(True)
+    verify_name_on_connect: bool = spec(
+        True,
+        doc="check that the peer certificate's SAN names the host this robot connects to",
+    )
 
     def validate(self) -> None:
         if (self.certificate is None) != (self.private_key is None):
@@ -33,7 +36,11 @@ class ZenohSessionConfig:
     config_file: Optional[str] = spec(
         None, doc="a complete Zenoh JSON5 config (e.g. config/zenoh/*.json5); then the keys below must stay default"
     )
-    mode: Literal["peer", "client", "router"] = spec("peer")
+    mode: Literal["peer", "client", "router"] = spec(
+        "peer",
+        doc="Zenoh session mode: peer (the robot listens, clients and peers connect), client (connects to a "
+            "router), router",
+    )
     listen: list[str] = spec(default_factory=lambda: ["tcp/127.0.0.1:7447"], doc="listen endpoints")
     connect: list[str] = spec(default_factory=list, doc="connect endpoints")
     multicast_scouting: bool = spec(False, doc="UDP multicast scouting (224.0.0.224:7446); off by default")
@@ -54,9 +61,13 @@ _ID = re.compile(r"^[A-Za-z0-9_\-]+$")
 
 @dataclass(frozen=True)
 class TelemetryConfig:
-    enabled: bool = spec(True)
-    robot_id: str = spec("robot1", doc="key-expression chunk: agv/<robot_id>/...")
-    accept_commands: bool = spec(False, doc="accept cmd/goal, cmd/stop, cmd/release")
+    enabled: bool = spec(True, doc="run the Zenoh node (state, scans, paths, diagnostics, commands)")
+    robot_id: str = spec("robot1", doc="key chunk: agv/<robot_id>/... (letters, digits, _, -)")
+    accept_commands: bool = spec(
+        False,
+        doc="accept cmd/goal, cmd/stop, cmd/release, cmd/initial_pose (else each is refused on cmd/rejected "
+            "with the reason)",
+    )
     scan_decimation: int = spec(5, ge=1, doc="publish every N-th scan on agv/<robot_id>/scan")
     scan_beam_step: int = spec(1, ge=1, doc="publish every N-th beam of a published scan")
     diagnostics_period: float = spec(1.0, gt=0.0, doc="agv/<robot_id>/diagnostics period (s)")

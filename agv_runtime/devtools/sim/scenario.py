@@ -181,9 +181,9 @@ def load_scenario(path: str | Path) -> Scenario:
     """Read and validate a scenario file; raises :class:`ScenarioError` naming file and key."""
     path = Path(path)
     try:
-        text = read_text(path)
+        text = read_text(path, "scenario file")
     except TextFileError as exc:
-        raise ScenarioError(path, "", f"scenario file: {exc}") from None
+        raise ScenarioError(path, "", str(exc)) from None
     try:
         raw = yaml.safe_load(text)
     except yaml.YAMLError as exc:

@@ -76,9 +76,9 @@ def load_order_file(path: Path) -> dict:
     from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
 
     try:
-        data = yaml.safe_load(read_text(path))
+        data = yaml.safe_load(read_text(path, str(path)))
     except TextFileError as exc:
-        raise CliError(f"{path}: {exc}") from None
+        raise CliError(str(exc)) from None
     except yaml.YAMLError as exc:
         raise CliError(f"{path}: {yaml_error_line(exc)}") from None
     if not isinstance(data, dict):

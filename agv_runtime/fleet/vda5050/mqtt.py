@@ -51,9 +51,9 @@ def read_credentials(path: Path) -> tuple[str, Optional[str]]:
     from agv_runtime.textfile import TextFileError, read_text, yaml_error_line
 
     try:
-        data = yaml.safe_load(read_text(path))
+        data = yaml.safe_load(read_text(path, str(path)))
     except TextFileError as exc:
-        raise Vda5050Error(f"vda5050.credentials_file: {path}: {exc}") from None
+        raise Vda5050Error(f"vda5050.credentials_file: {exc}") from None
     except yaml.YAMLError as exc:
         raise Vda5050Error(f"vda5050.credentials_file: {path}: {yaml_error_line(exc)}") from None
     if not isinstance(data, dict) or not isinstance(data.get("username"), str) or not data["username"]:
