@@ -404,3 +404,29 @@ def test_agv_run_without_a_map_names_a_shipped_map_that_exists_from_anywhere(tmp
     assert r.returncode == 2 and len(lines) == 1, r.stderr
     hint = lines[0].split("--set map.file=", 1)[1].strip()
     assert Path(hint).is_absolute() and Path(hint).is_file(), hint
+
+
+def _unreachable(tmp_path) -> Path:
+    """The office with a robot too wide (radius 0.55 m) for its 1 m doors: the goal in the other
+    room is unreachable; start and goal themselves are free."""
+    f = tmp_path / "unreachable.yaml"
+    f.write_text(yaml.safe_dump({"map": str(DATA / "maps" / "office.yaml"), "start": [2.0, 2.0, 0.0],
+                                 "goal": [12.0, 1.5], "time_limit": 120, "set": {"robot.radius": 0.55}}))
+    return f
+
+
+def test_fast_mode_says_why_the_goal_was_rejected(capsys, tmp_path):
+    assert main(["sim", "--fast", "--quiet", "--scenario", str(_unreachable(tmp_path))]) == 1
+    out = capsys.readouterr().out
+    assert "NOT REACHED" in out and "why: goal_rejected: goal (12, 1.5) is unreachable" in out
+
+
+@pytest.mark.timeout(180)
+def test_real_time_run_ends_at_a_rejected_goal_with_the_reason(tmp_path):
+    from agv_runtime.devtools.sim.hil import run_hil
+
+    res = run_hil(_unreachable(tmp_path), out_dir=tmp_path / "out")
+    s = res.summary
+    assert not s.reached and not s.collision
+    assert s.extra["end"] == "goal_rejected" and "unreachable" in s.extra["failure_reason"]
+    assert s.time_s < 60.0  # it did not idle to the 120 s time limit

@@ -178,6 +178,8 @@ def print_summary(summary, scn, extra_lines=(), stream=sys.stdout, vda5050: bool
     if "pose_rms_m" in ex:
         print(f"  pose error ({ex.get('localization', '?')}): RMS {ex['pose_rms_m']:.3f} m, "
               f"max {ex['pose_max_m']:.3f} m; end: {ex.get('end', '')}", file=stream)
+    if not s.reached and ex.get("failure_reason"):
+        print(f"  why: {ex.get('end', 'failed')}: {ex['failure_reason']}", file=stream)
     for line in extra_lines:
         print(f"  {line}", file=stream)
 

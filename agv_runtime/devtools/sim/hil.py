@@ -356,6 +356,9 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
                     loop.add_signal_handler(sig, stop.set)
 
         def observer(rep) -> None:
+            for e in rep.output.events:  # the runtime refused the goal: say why, do not idle on
+                if str(e).startswith("goal rejected:") and ticks.get("rejected") is None:
+                    ticks["rejected"] = str(e).removeprefix("goal rejected:").strip()
             if ticks["first"] is None:
                 ticks["first"] = loop.time() - t0
                 if on_ready is not None:
@@ -414,6 +417,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         extra={"goals_reached": len(goal_times), "collision_moving": truth.get("collision_moving"),
                "can_mode": can_mode, "overruns": stats["overruns"],
                "stop_reasons": dict(sorted(app.counters.stop_reasons.items())),
+               **({"end": "goal_rejected", "failure_reason": ticks["rejected"]} if ticks.get("rejected") else {}),
                "jitter_ms_p99": stats["jitter_ms"]["p99"], "scan_age_ms_p99": stats["scan_age_ms"]["p99"],
                "recorder_dropped": app.recorder.status.dropped if app.recorder else 0},
     )
@@ -523,6 +527,8 @@ async def _world(scn, cfg, world, field_, geom, truth, wheels, loop, t0, app, ap
                 arrived_since = None
             if rep is not None and rep.output.mode == "failed":
                 break  # the runtime gave the goal up (its reason is in its log and diagnostics)
+            if ticks.get("rejected") is not None:
+                break  # the runtime refused the goal (e.g. unreachable): it would idle to the time limit
             first_tick = ticks["first"]
             if first_tick is not None and t - first_tick > scn.time_limit:
                 break
