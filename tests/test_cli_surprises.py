@@ -161,11 +161,12 @@ def test_a_scenario_set_of_a_key_the_simulator_owns_is_refused(capsys, tmp_path)
     one_line_error(capsys, ["sim", "--fast", "--scenario", str(f)], f"{f}: set.recorder.dir: ", "--out-dir")
 
 
-def test_sim_help_names_the_default_config(capsys):
+@pytest.mark.parametrize("command", ["sim", "bench-nav"])
+def test_sim_help_names_the_default_config(capsys, command):
     with pytest.raises(SystemExit):
-        main(["sim", "--help"])
+        main([command, "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "sim.yaml" in text and "built-in defaults" not in text
+    assert "default: the shipped sim.yaml" in text and "built-in defaults" not in text
 
 
 def test_summary_says_why_each_stop_happened():

@@ -129,9 +129,10 @@ def _glue_negative_values(argv: list[str]) -> list[str]:
     return out
 
 
-def add_config_arguments(parser: argparse.ArgumentParser) -> None:
-    """The `--config FILE` and repeatable `--set dotted.key=value` every subcommand takes."""
-    parser.add_argument("--config", metavar="FILE", help="YAML config file (default: built-in defaults)")
+def add_config_arguments(parser: argparse.ArgumentParser, default: str = "built-in defaults") -> None:
+    """`--config FILE` and repeatable `--set dotted.key=value` (the commands the README lists);
+    ``default`` says what is used without --config."""
+    parser.add_argument("--config", metavar="FILE", help=f"YAML config file (default: {default})")
     parser.add_argument(
         "--set",
         dest="overrides",

@@ -57,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                              f"{DEFAULT_BASELINE_WORLDS} when the hybrid planner runs too, else all)")
     parser.add_argument("--export", metavar="DIR", help="write each world as DIR/<name>.yaml + DIR/maps/")
     parser.add_argument("--rows", action="store_true", help="text output: also one line per run")
-    add_config_arguments(parser)
+    add_config_arguments(parser, default="the shipped sim.yaml, `agv config path sim.yaml`")
 
 
 def _one_line_errors(parser: argparse.ArgumentParser) -> None:

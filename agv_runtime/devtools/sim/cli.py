@@ -44,11 +44,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--duration", metavar="S", type=float,
                         help="with --vda5050: end the run after S seconds")
     parser.add_argument("--quiet", action="store_true", help="no live progress line")
-    add_config_arguments(parser)
-    # The simulator's default config is not the runtime's built-in defaults (add_config_arguments' text).
-    for action in parser._actions:
-        if action.dest == "config":
-            action.help = "YAML config file (default: the shipped sim.yaml, `agv config path sim.yaml`)"
+    add_config_arguments(parser, default="the shipped sim.yaml, `agv config path sim.yaml`")
 
 
 # Keys the simulator sets itself (agv_runtime.devtools.sim.hil.hil_config, the fast runner): a
