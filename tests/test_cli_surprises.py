@@ -431,3 +431,17 @@ def test_real_time_run_ends_at_a_rejected_goal_with_the_reason(tmp_path):
     assert not s.reached and not s.collision
     assert s.extra["end"] == "goal_rejected" and "unreachable" in s.extra["failure_reason"]
     assert s.time_s < 60.0  # it did not idle to the 120 s time limit
+
+
+def test_other_file_arguments_are_one_line_too(capsys, binary_files, tmp_path):
+    pgm, _ = binary_files
+    one_line_error(capsys, ["vda5050", "send-order", str(pgm)], str(pgm), "not a text file")
+    one_line_error(capsys, ["monitor", "--zenoh-config", str(pgm), "--once"], str(pgm), "not a text file")
+    one_line_error(capsys, ["replay", str(pgm)], str(pgm), "not an MCAP file")
+    one_line_error(capsys, ["log-recover", str(pgm), str(tmp_path / "out.mcap")], str(pgm), "not an MCAP file")
+    from agv_runtime.config import ConfigError, load_config
+    from agv_runtime.telemetry.session_config import session_config
+
+    cfg = load_config(None, [f"telemetry.zenoh.config_file={pgm}"])
+    with pytest.raises(ConfigError, match="not a text file"):
+        session_config(cfg.telemetry.zenoh, tmp_path)

@@ -26,6 +26,12 @@ def session_config(zcfg: ZenohSessionConfig, base_dir: Path = Path(".")) -> zeno
         path = _resolve(base_dir, zcfg.config_file)
         if not Path(path).is_file():
             raise ConfigError(f"{_KEY}.config_file", f"no such Zenoh config file: {path}")
+        from agv_runtime.textfile import TextFileError, read_text
+
+        try:  # Zenoh's own message for a binary file names a Rust source line
+            read_text(path, "Zenoh config file")
+        except TextFileError as exc:
+            raise ConfigError(f"{_KEY}.config_file", f"{path}: {exc}") from None
         try:
             return zenoh.Config.from_file(path)
         except Exception as exc:  # zenoh.ZError: parse errors, unknown keys

@@ -44,6 +44,12 @@ def client_config(endpoints: Sequence[str] = (), config_file: Optional[str] = No
             raise ConnectError("give either --connect or --zenoh-config, not both")
         if not Path(config_file).is_file():
             raise ConnectError(f"no such Zenoh config file: {config_file}")
+        from agv_runtime.textfile import TextFileError, read_text
+
+        try:  # Zenoh's own message for a binary file names a Rust source line
+            read_text(config_file, "Zenoh config file")
+        except TextFileError as exc:
+            raise ConnectError(f"{config_file}: {exc}") from None
         try:
             return zenoh.Config.from_file(config_file)
         except Exception as exc:
