@@ -21,6 +21,7 @@ LAYERS: dict[str, str] = {
     "agv_runtime.wheels": "values",
     "agv_runtime.json_wire": "values",
     "agv_runtime.shipped": "values",
+    "agv_runtime.textfile": "values",
     "agv_runtime.config": "config",
     "agv_runtime.planning": "core",
     "agv_runtime.perception": "core",
