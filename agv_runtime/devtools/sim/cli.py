@@ -134,8 +134,8 @@ def load(args):
 class ProgressLine:
     """One status line on stderr, rewritten in place on a terminal."""
 
-    def __init__(self, stream=sys.stderr, log_every: float = 10.0):
-        self.stream = stream
+    def __init__(self, stream=None, log_every: float = 10.0):
+        self.stream = sys.stderr if stream is None else stream
         self.tty = stream.isatty()
         self.width = 0
         self.log_every = log_every  # not a terminal: one line per this many simulated seconds
@@ -160,7 +160,8 @@ class ProgressLine:
             self.stream.flush()
 
 
-def print_summary(summary, scn, extra_lines=(), stream=sys.stdout, vda5050: bool = False) -> None:
+def print_summary(summary, scn, extra_lines=(), stream=None, vda5050: bool = False) -> None:
+    stream = sys.stdout if stream is None else stream  # looked up per call (redirections, tests)
     s = summary
     verdict = "REACHED" if s.reached and not s.collision else ("COLLISION" if s.collision else "NOT REACHED")
     if vda5050:  # driven by a master: no goals of the scenario's own to reach
