@@ -445,3 +445,11 @@ def test_other_file_arguments_are_one_line_too(capsys, binary_files, tmp_path):
     cfg = load_config(None, [f"telemetry.zenoh.config_file={pgm}"])
     with pytest.raises(ConfigError, match="not a text file"):
         session_config(cfg.telemetry.zenoh, tmp_path)
+
+
+def test_fast_run_with_its_progress_line(capsys):
+    """The default (no --quiet, no --json): progress lines on stderr, the summary on stdout."""
+    assert main(["sim", "--fast", "--scenario", str(Path(__file__).parent / "data" / "hil_short.yaml")]) == 0
+    out = capsys.readouterr()
+    assert "scenario hil_short: REACHED" in out.out and "stop events 0" in out.out
+    assert out.err.startswith("t=") and "m/s" in out.err

@@ -136,7 +136,7 @@ class ProgressLine:
 
     def __init__(self, stream=None, log_every: float = 10.0):
         self.stream = sys.stderr if stream is None else stream
-        self.tty = stream.isatty()
+        self.tty = self.stream.isatty()
         self.width = 0
         self.log_every = log_every  # not a terminal: one line per this many simulated seconds
         self._next = 0.0
