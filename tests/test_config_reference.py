@@ -73,3 +73,9 @@ def test_agv_config_reference_prints_and_updates(capsys, tmp_path):
     assert main(["config", "reference", "--update", str(bare)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "no generated config reference block" in err[0]
+
+
+def test_angle_brackets_outside_code_are_entities():
+    rows = {m[0]: m[1] for m in re.findall(r"^\| `([\w.]+)` \| .*? \| .*? \| (.*) \|$", ref.markdown(), flags=re.M)}
+    assert "agv/&lt;robot_id&gt;/..." in rows["telemetry.robot_id"]
+    assert ref._cell("`a<b>` and <c>") == "`a<b>` and &lt;c&gt;"

@@ -143,7 +143,12 @@ def default_text(value: Any) -> str:
 
 
 def _cell(text: str) -> str:
-    return " ".join(text.split()).replace("|", "\\|")
+    """One table cell: one line, '|' escaped, and outside `code` spans '<' '>' as entities (a
+    bare <robot_id> would be taken for an HTML tag and vanish)."""
+    parts = " ".join(text.split()).replace("|", "\\|").split("`")
+    for n in range(0, len(parts), 2):
+        parts[n] = parts[n].replace("<", "&lt;").replace(">", "&gt;")
+    return "`".join(parts)
 
 
 def group_of(key: str) -> str:
