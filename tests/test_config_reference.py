@@ -75,7 +75,7 @@ def test_agv_config_reference_prints_and_updates(capsys, tmp_path):
     assert len(err) == 1 and "no generated config reference block" in err[0]
 
 
-def test_angle_brackets_outside_code_are_entities():
+def test_tag_like_angle_brackets_outside_code_are_entities():
     rows = {m[0]: m[1] for m in re.findall(r"^\| `([\w.]+)` \| .*? \| .*? \| (.*) \|$", ref.markdown(), flags=re.M)}
-    assert "agv/&lt;robot_id&gt;/..." in rows["telemetry.robot_id"]
-    assert ref._cell("`a<b>` and <c>") == "`a<b>` and &lt;c&gt;"
+    assert "agv/&lt;robot_id>/..." in rows["telemetry.robot_id"]
+    assert ref._cell("`a<b>` and <c>, x < 1, y <= 2") == "`a<b>` and &lt;c>, x < 1, y <= 2"

@@ -143,11 +143,11 @@ def default_text(value: Any) -> str:
 
 
 def _cell(text: str) -> str:
-    """One table cell: one line, '|' escaped, and outside `code` spans '<' '>' as entities (a
-    bare <robot_id> would be taken for an HTML tag and vanish)."""
+    """One table cell: one line, '|' escaped, and outside `code` spans a tag-like '<' (``<robot_id>``)
+    as ``&lt;``: Markdown would take it for an HTML tag and drop it ("< 0", "<=" stay)."""
     parts = " ".join(text.split()).replace("|", "\\|").split("`")
     for n in range(0, len(parts), 2):
-        parts[n] = parts[n].replace("<", "&lt;").replace(">", "&gt;")
+        parts[n] = re.sub(r"<(?=[A-Za-z/!?])", "&lt;", parts[n])
     return "`".join(parts)
 
 
