@@ -171,8 +171,8 @@ def run():
 
     orig = fast._Plant.advance
 
-    def advance(self, left, right, t0, dt):
-        orig(self, left, right, t0, dt)
+    def advance(self, left, right, t0, dt, command=None):
+        orig(self, left, right, t0, dt, command)
         s = self.state.pose
         res_poses.append((s.x, s.y, s.theta))
 
