@@ -221,60 +221,210 @@ class PursuitPlanner(_PlanFollower):
         return cmd, "pursuit"
 
 
+@dataclass(frozen=True)
+class MoveBaseParams:
+    """move_base's arrangement around the DWA (units: s, m, rad).
+
+    ``planner_period``: the global plan is recomputed this often (move_base's planner_frequency
+    = 1 / this) while the obstacle layer has changed, with its cells marked (the global
+    costmap); ``controller_patience``: no admissible trajectory this long starts a recovery;
+    ``oscillation_timeout`` / ``oscillation_distance``: not having moved that far for that long
+    starts one too; ``max_recoveries``: recoveries in a row (each one a replan and a full turn on
+    the spot, rotate_recovery; every second one first clears the obstacle layer, the aggressive
+    reset) before the goal is given up; ``rotate_speed`` (rad/s) of rotate_recovery (capped at
+    robot.omega_max). ``search_window``: path nodes ahead of the last progress index searched
+    for the nearest one."""
+
+    planner_period: float = 1.0
+    controller_patience: float = 3.0
+    oscillation_timeout: float = 10.0
+    oscillation_distance: float = 0.5
+    max_recoveries: int = 4
+    rotate_speed: float = 0.8
+    search_window: int = 400
+
+
 class DwaFollower(_PlanFollower):
-    """Baseline 2: a classic DWA (agv_runtime.planning.dwa, Fox et al. 1997) steering toward a
-    carrot on the same safe-A* path: the first path node ``carrot`` m (straight-line) beyond the
-    nearest node, progress along the path never going back; the path's end near the goal. This
-    is the usual "global path + DWA" arrangement; DWA sees the scan, so it avoids unknown
-    obstacles itself but knows nothing of key points or windows."""
+    """Baseline 2: move_base with dwa_local_planner (agv_runtime.planning.dwa).
+
+    The global path (safe A* on the map) is re-planned every ``planner_period`` with the cells of
+    an obstacle layer marked (:class:`~agv_runtime.planning.obstacle_memory.ObstacleMemory`,
+    marked by returns and cleared by rays: move_base's global costmap); the DWA follows the part
+    of it inside its rolling local costmap (the scan's returns) and avoids what the scan shows.
+    No admissible trajectory for ``controller_patience`` s, or no progress, runs move_base's
+    recoveries (replan, clear, rotate on the spot); after ``max_recoveries`` of them in a row the
+    goal fails with that reason. The window is centred on the measured velocity
+    (``measured_source``: a callable returning the wheel-odometry velocity; make_core wires the
+    core's), like DWA on odometry."""
 
     name = "dwa"
 
-    def __init__(self, cfg, carrot: float = 1.5, search_window: int = 400):
+    def __init__(self, cfg, grid, params=None, move_base: MoveBaseParams = MoveBaseParams()):
         super().__init__(cfg)
-        from agv_runtime.planning.dwa import DwaPlanner
+        from agv_runtime.planning.dwa import DwaParams, DwaPlanner, OscillationGuard
+        from agv_runtime.planning.obstacle_memory import ObstacleMemory
 
         r = cfg.robot
-        # The disk DWA keeps clear of is the safety stop zone's (robot.radius +
-        # safety.lateral_margin + safety.stop_distance), so it never plans into a stop.
-        pad = cfg.safety.lateral_margin + cfg.safety.stop_distance
-        self.dwa = DwaPlanner(r.radius + pad, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period)
-        self.carrot = float(carrot)
-        self.search_window = int(search_window)
+        self.dwa = DwaPlanner(r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period,
+                              params if params is not None else DwaParams())
+        p = self.dwa.params
+        self.oscillation = OscillationGuard(p.min_vel_trans, p.oscillation_reset_dist, p.oscillation_reset_angle)
+        self.mb = move_base
+        self.memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
+        self.measured_source = None
         self.progress = 0
+        self._pending_is_goal = True
+        self._memory_stamp = None
+        self._reset_goal_state()
+
+    def _reset_goal_state(self) -> None:
+        self._last_valid = None  # time of the last admissible trajectory
+        self._osc_pose = None  # (x, y, t) where the robot last was oscillation_distance away
+        self._recoveries = 0
+        self._rotating = None  # [turned so far (rad), last heading] while rotate_recovery runs
+        self._recovery_reason = ""
+        self._failed = ""
+        self._replan_t = -math.inf
+        self._replan_version = -1
+        self._replan_now = ""
+        self.oscillation.reset()
 
     def _on_new_path(self) -> None:
         self.progress = 0
+        if self.plan is not None and self._pending_is_goal:
+            self._reset_goal_state()
 
-    def carrot_point(self, pose: Pose2D) -> np.ndarray:
+    def install_plan(self, plan, is_replan=None) -> int:
+        self._pending_is_goal = not bool(is_replan)
+        return super().install_plan(plan, is_replan)
+
+    def cancel(self) -> None:
+        super().cancel()
+        self._reset_goal_state()
+
+    def replan_failed(self, t: float) -> None:
+        """The global planner found no path on the marked layer: keep the old one (move_base
+        keeps its last plan until planner_patience; the stall watch starts the recoveries)."""
+
+    # ------------------------------------------------------------------ helpers
+    def _current_velocity(self) -> VelocityCommand:
+        if self.measured_source is None:
+            return self._previous
+        m = self.measured_source()
+        return VelocityCommand(max(0.0, float(m.v)), float(m.omega))
+
+    def _local_path(self, pose: Pose2D) -> np.ndarray:
+        """The global path from its node nearest the robot to where it leaves the local costmap,
+        in the robot frame (M, 2)."""
         path = self.path
-        hi = min(path.shape[0], self.progress + self.search_window)
+        hi = min(path.shape[0], self.progress + self.mb.search_window)
         seg = path[self.progress:hi]
         self.progress += int(np.argmin(np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)))
         ahead = path[self.progress:]
-        far = np.nonzero(np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) >= self.carrot)[0]
-        return ahead[far[0]] if far.size else path[-1]
-
-    def measured_velocity(self, pose: Pose2D, t: float) -> VelocityCommand:
-        """(v, omega) from the pose estimate's change since the previous step: the dynamic
-        window is centred on what the robot does (a safety stop holds it), not on what was
-        last asked for."""
-        last, self._last = getattr(self, "_last", None), (pose, t)
-        if last is None or t <= last[1]:
-            return STOP
-        p0, dt = last[0], t - last[1]
-        c, s = math.cos(p0.theta), math.sin(p0.theta)
-        v = (c * (pose.x - p0.x) + s * (pose.y - p0.y)) / dt
-        w = math.atan2(math.sin(pose.theta - p0.theta), math.cos(pose.theta - p0.theta)) / dt
-        return VelocityCommand(max(0.0, v), w)
-
-    def _command(self, scan, pose, t):
-        current = self.measured_velocity(pose, t)
-        cx, cy = self.carrot_point(pose)
         c, s = math.cos(pose.theta), math.sin(pose.theta)
-        dx, dy = cx - pose.x, cy - pose.y
-        goal_robot = (c * dx + s * dy, -s * dx + c * dy)
-        return self.dwa.plan(scan, goal_robot, current), "dwa"
+        dx, dy = ahead[:, 0] - pose.x, ahead[:, 1] - pose.y
+        local = np.stack([c * dx + s * dy, -s * dx + c * dy], axis=1)
+        hw = self.dwa.params.costmap_half_width
+        outside = np.nonzero((np.abs(local[:, 0]) > hw) | (np.abs(local[:, 1]) > hw))[0]
+        return local[:outside[0]] if outside.size and outside[0] > 0 else local[:1] if outside.size else local
+
+    def _remember(self, scan: Scan, pose: Pose2D, perception) -> None:
+        if scan.stamp == self._memory_stamp:
+            return
+        self._memory_stamp = scan.stamp
+        skip = None
+        if perception is not None:
+            # Returns of tracked moving people clear but do not mark (no trail in the layer).
+            for x, y, _, _, r in np.asarray(perception.people, dtype=np.float64).reshape(-1, 5):
+                self.memory.clear_disk(float(x), float(y), float(r) + 0.1)
+            skip = perception.moving_beams
+        self.memory.update(scan, pose, skip)
+
+    def _start_recovery(self, pose: Pose2D, t: float, reason: str) -> None:
+        self._recoveries += 1
+        if self._recoveries > self.mb.max_recoveries:
+            self._failed = f"dwa: {reason}, {self.mb.max_recoveries} recoveries did not help"
+            return
+        if self._recoveries % 2 == 0:  # aggressive reset: forget the obstacle layer
+            g = self.memory.grid
+            self.memory.clear_disk(pose.x, pose.y, math.hypot(g.width, g.height) * g.resolution)
+        self._rotating = [0.0, pose.theta]
+        self._recovery_reason = reason
+        self._replan_now = "recovery"
+
+    def step(self, scan: Scan, pose: Pose2D, t: float, perception=None):
+        from agv_runtime.planning.hybrid import (FAILED, GOAL_REACHED, IDLE, RECOVERING, TRACKING, LocalDiagnostics,
+                                                 ReplanRequest, StepResult)
+        from agv_runtime.planning.velocity import limit_acceleration
+
+        self._take_pending()
+        self._remember(scan, pose, perception)
+        if self.path is None:
+            self._previous = STOP
+            return StepResult(STOP, LocalDiagnostics(t=t, status=IDLE))
+        gx, gy = self.path[-1]
+        dist = math.hypot(gx - pose.x, gy - pose.y)
+        base = dict(t=t, plan_id=self.plan_id, dist_to_goal=dist, subgoal_xy=(float(gx), float(gy)), mode="dwa")
+        if self.reached or dist < self.goal_tolerance:
+            self.reached = True
+            self._previous = STOP
+            return StepResult(STOP, LocalDiagnostics(status=GOAL_REACHED, **base))
+        if self._failed:
+            self._previous = STOP
+            return StepResult(STOP, LocalDiagnostics(status=FAILED, failure=self._failed, **base))
+        mb = self.mb
+        if self._last_valid is None:
+            self._last_valid = t
+        if self._osc_pose is None or math.hypot(pose.x - self._osc_pose[0], pose.y - self._osc_pose[1]) >= mb.oscillation_distance:
+            if self._osc_pose is not None and self._recovery_reason == "no progress":
+                self._recoveries = 0
+            self._osc_pose = (pose.x, pose.y, t)
+        status, recovery, admissible = TRACKING, "", 0
+        if self._rotating is not None:
+            turned = self._rotating
+            turned[0] += abs(math.atan2(math.sin(pose.theta - turned[1]), math.cos(pose.theta - turned[1])))
+            turned[1] = pose.theta
+            if turned[0] >= 2.0 * math.pi:
+                self._rotating = None
+                self._replan_now = "recovery"
+                self._last_valid = t
+                self._osc_pose = (pose.x, pose.y, t)
+        if self._rotating is not None:
+            raw = VelocityCommand(0.0, min(mb.rotate_speed, self.cfg.robot.omega_max))
+            status, recovery = RECOVERING, "rotate"
+        else:
+            local = self._local_path(pose)
+            near_goal = dist <= self.dwa.params.forward_point_distance
+            choice = self.dwa.evaluate(scan.points(), local, self._current_velocity(),
+                                       self.oscillation.allowed(pose), near_goal)
+            raw, admissible = choice.command, choice.admissible
+            if choice.valid:
+                self._last_valid = t
+                self.oscillation.chosen(raw, pose)
+                if self._recovery_reason == "no admissible trajectory":
+                    self._recoveries = 0
+            elif t - self._last_valid >= mb.controller_patience:
+                self._start_recovery(pose, t, "no admissible trajectory")
+            if self._rotating is None and not self._failed and t - self._osc_pose[2] >= mb.oscillation_timeout:
+                self._start_recovery(pose, t, "no progress")
+            if self._failed:
+                self._previous = STOP
+                return StepResult(STOP, LocalDiagnostics(status=FAILED, failure=self._failed, **base))
+        request = None
+        version = self.memory.version
+        reason = self._replan_now
+        if not reason and t - self._replan_t >= mb.planner_period and version != self._replan_version:
+            reason = "memory"
+        if reason:
+            request = ReplanRequest((pose.x, pose.y), (float(gx), float(gy)), self.memory.occupied_xy(), reason, t)
+            self._replan_t, self._replan_version, self._replan_now = t, version, ""
+        r = self.cfg.robot
+        cmd = limit_acceleration(raw, self._previous, r.acc_max, r.alpha_max, self.period)
+        self._previous = cmd
+        return StepResult(cmd, LocalDiagnostics(status=status, recovery=recovery,
+                                                recovery_reason=self._recovery_reason if recovery else "",
+                                                admissible=admissible, raw_command=raw, replan_request=request,
+                                                replan_reason=reason, **base))
 
 
 PLANNERS = ("hybrid", "astar_pursuit", "dwa")
@@ -291,5 +441,10 @@ def make_core(cfg, grid, planner: str = "hybrid", global_planner=None):
     if planner == "astar_pursuit":
         return RuntimeCore(cfg, grid, global_planner, planner=PursuitPlanner(cfg))
     if planner == "dwa":
-        return RuntimeCore(cfg, grid, global_planner, planner=DwaFollower(cfg))
+        follower = DwaFollower(cfg, grid)
+        core = RuntimeCore(cfg, grid, global_planner, planner=follower)
+        # The window is centred on the wheel-odometry velocity the core measures each tick
+        # (before the planner steps), as dwa_local_planner reads odometry.
+        follower.measured_source = lambda: core.measured
+        return core
     return RuntimeCore(cfg, grid, global_planner)
