@@ -63,7 +63,8 @@ class DwaParams:
     footprint_padding: float = 0.02  # m added to the robot radius: the inscribed (lethal) radius
     inflation_radius: float = 0.55  # m from an obstacle where its cost reaches 0 (costmap_2d's)
     cost_scaling_factor: float = 10.0  # 1/m
-    costmap_half_width: float = 2.5  # m: the rolling local costmap is 5 x 5 m around the robot
+    costmap_half_width: float = 1.5  # m: the rolling local costmap is 3 x 3 m around the robot
+    costmap_resolution: float = 0.025  # m per cell of the path / goal distance maps
     min_vel_trans: float = 0.05  # m/s: at or below this a pair counts as turning on the spot
     oscillation_reset_dist: float = 0.05  # m
     oscillation_reset_angle: float = 0.2  # rad
@@ -137,7 +138,7 @@ class DwaPlanner:
 
     # ------------------------------------------------------------------ one period
     def evaluate(self, points_xy: np.ndarray, path_xy: np.ndarray, current: VelocityCommand,
-                 rotate_sign: int = 0, near_goal: bool = False) -> DwaChoice:
+                 rotate_sign: int = 0, near_goal: bool = False, v_cap: float = math.inf) -> DwaChoice:
         """Choose (v, omega) for this period.
 
         ``points_xy`` (N, 2): obstacle points, robot frame (m); those outside the local costmap
@@ -145,7 +146,9 @@ class DwaPlanner:
         clipped to the local costmap by the caller; its last point is the local goal.
         ``current``: the measured velocity the window is centred on. ``rotate_sign``: +1 / -1
         forbids in-place turns of the other sign (oscillation suppression), 0 allows both.
-        ``near_goal``: the final goal is within ``forward_point_distance`` (alignment off)."""
+        ``near_goal``: the final goal is within ``forward_point_distance`` (alignment off).
+        ``v_cap`` (m/s): pairs faster than this are inadmissible, except v = 0 (the caller's
+        protective-field limit: a speed whose field already holds points would be stopped)."""
         p = self.params
         v, w = self.window(current)
         x, y, th = self.rollout(v, w)
@@ -156,16 +159,17 @@ class DwaPlanner:
             # inside the rolling window and within reach + inflation of the robot.
             hw = p.costmap_half_width
             reach = float(v.max()) * self._t[-1] + p.inflation_radius
-            near = (np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hw)
-            near &= pts[:, 0] ** 2 + pts[:, 1] ** 2 <= reach * reach
-            pts = np.ascontiguousarray(pts[near])
+            pts = np.ascontiguousarray(pts[(np.abs(pts[:, 0]) <= hw) & (np.abs(pts[:, 1]) <= hw)])
+        window_pts = pts
+        if pts.shape[0]:
+            pts = np.ascontiguousarray(pts[pts[:, 0] ** 2 + pts[:, 1] ** 2 <= reach * reach])
         if pts.shape[0]:
             dmin = _arc_clearance(np.ascontiguousarray(x), np.ascontiguousarray(y), pts, self.inscribed)
             occ = self.cost_of_distance(dmin)
         else:
             dmin = np.full(n_s, math.inf)
             occ = np.zeros(n_s)
-        ok = occ < INSCRIBED
+        ok = (occ < INSCRIBED) & ((v <= v_cap) | (v <= 0.0))
         in_place = v <= p.min_vel_trans
         if rotate_sign:
             ok &= ~(in_place & (np.sign(w) == -rotate_sign) & (np.abs(w) > 1e-9))
@@ -173,16 +177,27 @@ class DwaPlanner:
         if n_ok == 0:
             return DwaChoice(STOP, False, 0, math.inf, float(dmin.min() - self.radius) if n_s else math.inf)
         path = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
-        goal = path[-1]
         ex, ey, eth = x[:, -1], y[:, -1], th[:, -1]
         fx = ex + p.forward_point_distance * np.cos(eth)
         fy = ey + p.forward_point_distance * np.sin(eth)
-        path_d = _nearest(ex, ey, path)
-        goal_d = np.hypot(ex - goal[0], ey - goal[1])
-        front_goal_d = np.hypot(fx - goal[0], fy - goal[1])
+        res, hw = p.costmap_resolution, p.costmap_half_width
+        n = int(round(2.0 * hw / res))
+        blocked = _blocked_cells(window_pts, n, res, hw, self.radius)
+        path_map = _wavefront(blocked, _cells_of(path[:, 0], path[:, 1], n, res, hw))
+        goal_map = _wavefront(blocked, _cells_of(path[-1:, 0], path[-1:, 1], n, res, hw))
+        path_d, goal_d = _bilinear(path_map, ex, ey, res, hw), _bilinear(goal_map, ex, ey, res, hw)
+        # A forward point in an obstacle or off the window scores as the end point plus its offset.
+        align_d = _bilinear(path_map, fx, fy, res, hw)
+        align_d = np.where(np.isfinite(align_d), align_d, path_d + p.forward_point_distance)
+        front_goal_d = _bilinear(goal_map, fx, fy, res, hw)
+        front_goal_d = np.where(np.isfinite(front_goal_d), front_goal_d, goal_d + p.forward_point_distance)
+        ok &= np.isfinite(path_d) & np.isfinite(goal_d)  # the end point is cut off from the path
+        n_ok = int(ok.sum())
+        if n_ok == 0:
+            return DwaChoice(STOP, False, 0, math.inf, float(dmin.min() - self.radius))
         cost = p.goal_distance_bias * (goal_d + front_goal_d) + p.path_distance_bias * path_d + p.occdist_scale * occ
         if not near_goal:
-            cost = cost + p.path_distance_bias * _nearest(fx, fy, path)
+            cost = cost + p.path_distance_bias * align_d
         cost = np.where(ok, cost, math.inf)
         k = int(np.argmin(cost))
         return DwaChoice(VelocityCommand(float(v[k]), float(w[k])), True, n_ok, float(cost[k]),
@@ -230,10 +245,97 @@ def _arc_clearance(x, y, pts, lethal):  # pragma: no cover - compiled
     return out
 
 
-def _nearest(px: np.ndarray, py: np.ndarray, path: np.ndarray) -> np.ndarray:
-    """(S,) distance from each (px, py) to the nearest path point (the path is dense: A* cells)."""
-    d2 = (px[:, None] - path[None, :, 0]) ** 2 + (py[:, None] - path[None, :, 1]) ** 2
-    return np.sqrt(d2.min(axis=1))
+def _cells_of(px: np.ndarray, py: np.ndarray, n: int, res: float, hw: float) -> np.ndarray:
+    """(M,) linear cell index (iy * n + ix) of each point in the n x n window, -1 outside."""
+    ix = np.floor((np.asarray(px) + hw) / res).astype(np.int64)
+    iy = np.floor((np.asarray(py) + hw) / res).astype(np.int64)
+    inside = (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
+    return np.where(inside, iy * n + ix, -1)
+
+
+def _bilinear(dist_map: np.ndarray, px: np.ndarray, py: np.ndarray, res: float, hw: float) -> np.ndarray:
+    """Distance (m) at (px, py) interpolated between the four nearest cell centres of a map in
+    cells (a plateau of equal cells would hide a small turn's gain); where one of them is
+    unreached, the containing cell's value; inf outside the window or unreached."""
+    n = dist_map.shape[0]
+    flat = dist_map.ravel()
+    u = (np.asarray(px) + hw) / res - 0.5
+    w = (np.asarray(py) + hw) / res - 0.5
+    i0 = np.clip(np.floor(u).astype(np.int64), 0, n - 2)
+    j0 = np.clip(np.floor(w).astype(np.int64), 0, n - 2)
+    fu = np.clip(u - i0, 0.0, 1.0)
+    fw = np.clip(w - j0, 0.0, 1.0)
+    c00 = flat[j0 * n + i0]
+    c10 = flat[j0 * n + i0 + 1]
+    c01 = flat[(j0 + 1) * n + i0]
+    c11 = flat[(j0 + 1) * n + i0 + 1]
+    with np.errstate(invalid="ignore"):
+        val = (c00 * (1 - fu) * (1 - fw) + c10 * fu * (1 - fw) + c01 * (1 - fu) * fw + c11 * fu * fw)
+    own = _cells_of(px, py, n, res, hw)
+    nearest = np.where(own >= 0, flat[np.maximum(own, 0)], math.inf)
+    val = np.where(np.isfinite(val), val, nearest)
+    return np.where(own >= 0, val, math.inf) * res
+
+
+@njit(cache=True, nogil=True)
+def _blocked_cells(pts, n, res, hw, radius):  # pragma: no cover - compiled
+    """bool (n, n) [iy, ix]: cells whose centre lies within ``radius`` of a point (the robot's
+    centre cannot be there), the obstacles of the distance maps."""
+    out = np.zeros((n, n), dtype=np.bool_)
+    r2 = radius * radius
+    reach = int(math.ceil(radius / res)) + 1
+    for m in range(pts.shape[0]):
+        px, py = pts[m, 0], pts[m, 1]
+        cx = int(math.floor((px + hw) / res))
+        cy = int(math.floor((py + hw) / res))
+        for iy in range(max(cy - reach, 0), min(cy + reach + 1, n)):
+            yc = -hw + (iy + 0.5) * res - py
+            for ix in range(max(cx - reach, 0), min(cx + reach + 1, n)):
+                xc = -hw + (ix + 0.5) * res - px
+                if xc * xc + yc * yc <= r2:
+                    out[iy, ix] = True
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _wavefront(blocked, seeds):  # pragma: no cover - compiled
+    """base_local_planner's MapGrid: 4-connected breadth-first distance (cells) from the seed
+    cells (linear indices, -1 ignored) through unblocked cells; a seed on a blocked cell still
+    spreads into its free neighbours. Unreached cells: inf."""
+    n = blocked.shape[0]
+    dist = np.full(n * n, np.inf)
+    queue = np.empty(n * n, dtype=np.int64)
+    head, tail = 0, 0
+    for k in range(seeds.shape[0]):
+        c = seeds[k]
+        if c >= 0 and dist[c] != 0.0:
+            dist[c] = 0.0
+            queue[tail] = c
+            tail += 1
+    while head < tail:
+        c = queue[head]
+        head += 1
+        iy, ix = c // n, c % n
+        d = dist[c] + 1.0
+        for step in range(4):
+            jx, jy = ix, iy
+            if step == 0:
+                jx += 1
+            elif step == 1:
+                jx -= 1
+            elif step == 2:
+                jy += 1
+            else:
+                jy -= 1
+            if jx < 0 or jx >= n or jy < 0 or jy >= n:
+                continue
+            nb = jy * n + jx
+            if dist[nb] <= d or blocked[jy, jx]:
+                continue
+            dist[nb] = d
+            queue[tail] = nb
+            tail += 1
+    return dist.reshape(n, n)
 
 
 class OscillationGuard:

@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from agv_runtime.control.fields import FieldSet
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 
@@ -221,6 +222,11 @@ class PursuitPlanner(_PlanFollower):
         return cmd, "pursuit"
 
 
+# m: the DWA keeps its speeds' protective fields clear of the returns by this much (3 sigma of
+# the LiDAR's range noise in the simulator and of the LMS111's typical error).
+FIELD_NOISE_MARGIN = 0.03
+
+
 @dataclass(frozen=True)
 class MoveBaseParams:
     """move_base's arrangement around the DWA (units: s, m, rad).
@@ -272,6 +278,8 @@ class DwaFollower(_PlanFollower):
         self.mb = move_base
         self.memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
         self.measured_source = None
+        # The protective fields the supervisor will apply (None when safety.fields is off).
+        self.fields = FieldSet.from_config(cfg) if cfg.safety.fields.enabled else None
         self.progress = 0
         self._pending_is_goal = True
         self._memory_stamp = None
@@ -395,8 +403,18 @@ class DwaFollower(_PlanFollower):
         else:
             local = self._local_path(pose)
             near_goal = dist <= self.dwa.params.forward_point_distance
-            choice = self.dwa.evaluate(scan.points(), local, self._current_velocity(),
-                                       self.oscillation.allowed(pose), near_goal)
+            points = scan.points()
+            # Speeds whose protective field (lengthened as after a stop) already holds returns
+            # would be stopped by the supervisor: not candidates.
+            v_cap = math.inf
+            if self.fields is not None and points.shape[0]:
+                # Returns pulled FIELD_NOISE_MARGIN closer: a return flickering on the field's
+                # edge (range noise) would stop the robot and hold it for safety.resume_delay.
+                rng = np.maximum(np.hypot(points[:, 0], points[:, 1]), 1e-9)
+                near = points * np.maximum(1.0 - FIELD_NOISE_MARGIN / rng, 0.0)[:, None]
+                v_cap = self.fields.max_field_speed(near, latched=True)
+            choice = self.dwa.evaluate(points, local, self._current_velocity(), self.oscillation.allowed(pose),
+                                       near_goal, v_cap)
             raw, admissible = choice.command, choice.admissible
             if choice.valid:
                 self._last_valid = t
