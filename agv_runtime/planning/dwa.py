@@ -183,8 +183,8 @@ class DwaPlanner:
         res, hw = p.costmap_resolution, p.costmap_half_width
         n = int(round(2.0 * hw / res))
         blocked = _blocked_cells(window_pts, n, res, hw, self.radius)
-        path_map = _wavefront(blocked, _cells_of(path[:, 0], path[:, 1], n, res, hw))
-        goal_map = _wavefront(blocked, _cells_of(path[-1:, 0], path[-1:, 1], n, res, hw))
+        path_map = _wavefront(blocked, _cells_of(path[:, 0], path[:, 1], n, res, hw, clip=True))
+        goal_map = _wavefront(blocked, _cells_of(path[-1:, 0], path[-1:, 1], n, res, hw, clip=True))
         path_d, goal_d = _bilinear(path_map, ex, ey, res, hw), _bilinear(goal_map, ex, ey, res, hw)
         # A forward point in an obstacle or off the window scores as the end point plus its offset.
         align_d = _bilinear(path_map, fx, fy, res, hw)
@@ -245,10 +245,14 @@ def _arc_clearance(x, y, pts, lethal):  # pragma: no cover - compiled
     return out
 
 
-def _cells_of(px: np.ndarray, py: np.ndarray, n: int, res: float, hw: float) -> np.ndarray:
-    """(M,) linear cell index (iy * n + ix) of each point in the n x n window, -1 outside."""
+def _cells_of(px: np.ndarray, py: np.ndarray, n: int, res: float, hw: float, clip: bool = False) -> np.ndarray:
+    """(M,) linear cell index (iy * n + ix) of each point in the n x n window, -1 outside
+    (``clip``: a point just outside takes the nearest edge cell, for path points clipped to
+    the window's border)."""
     ix = np.floor((np.asarray(px) + hw) / res).astype(np.int64)
     iy = np.floor((np.asarray(py) + hw) / res).astype(np.int64)
+    if clip:
+        ix, iy = np.clip(ix, 0, n - 1), np.clip(iy, 0, n - 1)
     inside = (ix >= 0) & (ix < n) & (iy >= 0) & (iy < n)
     return np.where(inside, iy * n + ix, -1)
 
@@ -299,42 +303,49 @@ def _blocked_cells(pts, n, res, hw, radius):  # pragma: no cover - compiled
 
 @njit(cache=True, nogil=True)
 def _wavefront(blocked, seeds):  # pragma: no cover - compiled
-    """base_local_planner's MapGrid: 4-connected breadth-first distance (cells) from the seed
-    cells (linear indices, -1 ignored) through unblocked cells; a seed on a blocked cell still
-    spreads into its free neighbours. Unreached cells: inf."""
+    """base_local_planner's MapGrid wavefront, 8-connected (steps 1 and sqrt 2 cells): distance
+    (cells) from the seed cells (linear indices, -1 ignored) through unblocked cells; a seed on a
+    blocked cell still spreads into its free neighbours. Unreached cells: inf. ROS spreads
+    4-connected; in a window that turns with the robot that metric would make the current
+    heading a local minimum of the alignment critic (a forward point off the axes is sqrt 2
+    farther). A FIFO label-correcting search: a cell re-enters the queue when it improves."""
     n = blocked.shape[0]
-    dist = np.full(n * n, np.inf)
-    queue = np.empty(n * n, dtype=np.int64)
-    head, tail = 0, 0
+    size = n * n
+    dist = np.full(size, np.inf)
+    queued = np.zeros(size, dtype=np.bool_)
+    queue = np.empty(size, dtype=np.int64)
+    head, count = 0, 0
     for k in range(seeds.shape[0]):
         c = seeds[k]
-        if c >= 0 and dist[c] != 0.0:
+        if c >= 0 and not queued[c]:
             dist[c] = 0.0
-            queue[tail] = c
-            tail += 1
-    while head < tail:
+            queued[c] = True
+            queue[(head + count) % size] = c
+            count += 1
+    diag = math.sqrt(2.0)
+    while count > 0:
         c = queue[head]
-        head += 1
+        head = (head + 1) % size
+        count -= 1
+        queued[c] = False
         iy, ix = c // n, c % n
-        d = dist[c] + 1.0
-        for step in range(4):
-            jx, jy = ix, iy
-            if step == 0:
-                jx += 1
-            elif step == 1:
-                jx -= 1
-            elif step == 2:
-                jy += 1
-            else:
-                jy -= 1
-            if jx < 0 or jx >= n or jy < 0 or jy >= n:
+        dc = dist[c]
+        for oy in range(-1, 2):
+            jy = iy + oy
+            if jy < 0 or jy >= n:
                 continue
-            nb = jy * n + jx
-            if dist[nb] <= d or blocked[jy, jx]:
-                continue
-            dist[nb] = d
-            queue[tail] = nb
-            tail += 1
+            for ox in range(-1, 2):
+                jx = ix + ox
+                if (ox == 0 and oy == 0) or jx < 0 or jx >= n or blocked[jy, jx]:
+                    continue
+                d = dc + (diag if ox != 0 and oy != 0 else 1.0)
+                nb = jy * n + jx
+                if d < dist[nb] - 1e-9:
+                    dist[nb] = d
+                    if not queued[nb]:
+                        queued[nb] = True
+                        queue[(head + count) % size] = nb
+                        count += 1
     return dist.reshape(n, n)
 
 
