@@ -57,7 +57,7 @@ class DwaParams:
     sim_time: float = 1.7  # s
     sim_dt: float = 0.1  # s between the simulated points (0.05 m at 0.5 m/s)
     path_distance_bias: float = 32.0  # per metre
-    goal_distance_bias: float = 24.0  # per metre
+    goal_distance_bias: float = 12.0  # per metre
     occdist_scale: float = 0.01  # per cost unit (0..254)
     forward_point_distance: float = 0.325  # m
     footprint_padding: float = 0.02  # m added to the robot radius: the inscribed (lethal) radius
@@ -308,45 +308,56 @@ def _wavefront(blocked, seeds):  # pragma: no cover - compiled
     blocked cell still spreads into its free neighbours. Unreached cells: inf. ROS spreads
     4-connected; in a window that turns with the robot that metric would make the current
     heading a local minimum of the alignment critic (a forward point off the axes is sqrt 2
-    farther). A FIFO label-correcting search: a cell re-enters the queue when it improves."""
+    farther). Computed by alternating forward / backward raster sweeps until nothing changes
+    (the chamfer propagation; it converges to the shortest 8-connected distances, in a few
+    sweeps unless the free space winds)."""
     n = blocked.shape[0]
-    size = n * n
-    dist = np.full(size, np.inf)
-    queued = np.zeros(size, dtype=np.bool_)
-    queue = np.empty(size, dtype=np.int64)
-    head, count = 0, 0
+    dist = np.full((n, n), np.inf)
+    source = np.zeros((n, n), dtype=np.bool_)
     for k in range(seeds.shape[0]):
         c = seeds[k]
-        if c >= 0 and not queued[c]:
-            dist[c] = 0.0
-            queued[c] = True
-            queue[(head + count) % size] = c
-            count += 1
+        if c >= 0:
+            dist[c // n, c % n] = 0.0
+            source[c // n, c % n] = True
     diag = math.sqrt(2.0)
-    while count > 0:
-        c = queue[head]
-        head = (head + 1) % size
-        count -= 1
-        queued[c] = False
-        iy, ix = c // n, c % n
-        dc = dist[c]
-        for oy in range(-1, 2):
-            jy = iy + oy
-            if jy < 0 or jy >= n:
-                continue
-            for ox in range(-1, 2):
-                jx = ix + ox
-                if (ox == 0 and oy == 0) or jx < 0 or jx >= n or blocked[jy, jx]:
+    changed = True
+    while changed:
+        changed = False
+        for iy in range(n):
+            for ix in range(n):
+                if blocked[iy, ix] and not source[iy, ix]:
                     continue
-                d = dc + (diag if ox != 0 and oy != 0 else 1.0)
-                nb = jy * n + jx
-                if d < dist[nb] - 1e-9:
-                    dist[nb] = d
-                    if not queued[nb]:
-                        queued[nb] = True
-                        queue[(head + count) % size] = nb
-                        count += 1
-    return dist.reshape(n, n)
+                d = dist[iy, ix]
+                if ix > 0 and dist[iy, ix - 1] + 1.0 < d:
+                    d = dist[iy, ix - 1] + 1.0
+                if iy > 0:
+                    if dist[iy - 1, ix] + 1.0 < d:
+                        d = dist[iy - 1, ix] + 1.0
+                    if ix > 0 and dist[iy - 1, ix - 1] + diag < d:
+                        d = dist[iy - 1, ix - 1] + diag
+                    if ix < n - 1 and dist[iy - 1, ix + 1] + diag < d:
+                        d = dist[iy - 1, ix + 1] + diag
+                if d < dist[iy, ix] - 1e-9:
+                    dist[iy, ix] = d
+                    changed = True
+        for iy in range(n - 1, -1, -1):
+            for ix in range(n - 1, -1, -1):
+                if blocked[iy, ix] and not source[iy, ix]:
+                    continue
+                d = dist[iy, ix]
+                if ix < n - 1 and dist[iy, ix + 1] + 1.0 < d:
+                    d = dist[iy, ix + 1] + 1.0
+                if iy < n - 1:
+                    if dist[iy + 1, ix] + 1.0 < d:
+                        d = dist[iy + 1, ix] + 1.0
+                    if ix < n - 1 and dist[iy + 1, ix + 1] + diag < d:
+                        d = dist[iy + 1, ix + 1] + diag
+                    if ix > 0 and dist[iy + 1, ix - 1] + diag < d:
+                        d = dist[iy + 1, ix - 1] + diag
+                if d < dist[iy, ix] - 1e-9:
+                    dist[iy, ix] = d
+                    changed = True
+    return dist
 
 
 class OscillationGuard:
