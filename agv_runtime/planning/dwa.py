@@ -20,6 +20,9 @@ reference point; not the paper's method. One :meth:`DwaPlanner.evaluate` per con
   on the final heading: "alignment", off within that distance of the goal) + ``goal_distance_bias``
   x (the end's and the forward point's distance to the local goal: the last path point inside
   the local costmap) + ``occdist_scale`` x (the highest cost along the arc). Lowest cost wins;
+* **minimum velocities**: a pair slower than ``min_vel_trans`` must turn at ``min_vel_theta`` or
+  more (with the default ``min_vel_theta`` = ``alpha_max`` x period the window's edge qualifies
+  from rest), so the robot never stands or creeps on the spot by choice;
 * **oscillation suppression**: the caller passes the rotation sign still allowed for turning on
   the spot (``rotate_sign``, see :class:`OscillationGuard`); opposite in-place turns are
   inadmissible until the robot has moved ``oscillation_reset_dist`` or turned
@@ -66,6 +69,7 @@ class DwaParams:
     costmap_half_width: float = 1.5  # m: the rolling local costmap is 3 x 3 m around the robot
     costmap_resolution: float = 0.025  # m per cell of the path / goal distance maps
     min_vel_trans: float = 0.05  # m/s: at or below this a pair counts as turning on the spot
+    min_vel_theta: float = 0.1  # rad/s: a pair slower than min_vel_trans must turn at least this fast
     oscillation_reset_dist: float = 0.05  # m
     oscillation_reset_angle: float = 0.2  # rad
 
@@ -171,6 +175,9 @@ class DwaPlanner:
             occ = np.zeros(n_s)
         ok = (occ < INSCRIBED) & ((v <= v_cap) | (v <= 0.0))
         in_place = v <= p.min_vel_trans
+        # base_local_planner's minimum velocities: a pair must translate at min_vel_trans or turn
+        # at min_vel_theta (no creeping on the spot; standing still is never a choice).
+        ok &= (v >= p.min_vel_trans - 1e-9) | (np.abs(w) >= p.min_vel_theta - 1e-9)
         if rotate_sign:
             ok &= ~(in_place & (np.sign(w) == -rotate_sign) & (np.abs(w) > 1e-9))
         n_ok = int(ok.sum())

@@ -1,5 +1,6 @@
 """`agv bench local`: HybridPlanner.step() time at 541 and 1081 beams, with key-point switching
-over a 2000-node path, and a textbook DWA (99 arcs over 2 s) timed on the same scans.
+over a 2000-node path, and a textbook DWA (agv_runtime.planning.dwa: 8 x 21 arcs over 1.7 s on a
+3 x 3 m local costmap with its path and goal wavefronts) timed on the same scans.
 
 The world is the simulator's 60 x 40 m warehouse (agv_runtime.devtools.bench.sim.bench_world). The path is a
 2000-node polyline of cell centres (0.05 m apart, 100 m) in the aisles with a key point at every

@@ -394,6 +394,7 @@ class DwaFollower(_PlanFollower):
             turned[1] = pose.theta
             if turned[0] >= 2.0 * math.pi:
                 self._rotating = None
+                self.oscillation.reset()
                 self._replan_now = "recovery"
                 self._last_valid = t
                 self._osc_pose = (pose.x, pose.y, t)
