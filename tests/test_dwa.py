@@ -89,6 +89,20 @@ def test_a_wall_ahead_rules_out_the_arcs_that_reach_it():
     assert slow.clearance > p.params.footprint_padding
 
 
+def test_faster_arcs_keep_the_protective_fields_lateral_margin():
+    p = DwaPlanner(0.25, 0.5, 0.8, 1.0, 2.0, 0.05, DwaParams(footprint_padding=0.02),
+                   speed_padding=((0.1, 0.2, 0.35, 0.5), (0.02, 0.03, 0.04, 0.05)))
+    lr = p.lethal_radius(np.array([0.0, 0.05, 0.15, 0.3, 0.5]))
+    assert lr == pytest.approx([0.27, 0.27, 0.28, 0.29, 0.30])
+    # A post 0.29 m beside the straight line: passing at 0.45-0.5 m/s would enter the 0.05 m
+    # field margin, so the DWA only passes it after slowing below 0.35 m/s.
+    post = np.array([[0.6, 0.29]])
+    fast = p.evaluate(post, line_path(1.5, 0.0), VelocityCommand(0.5, 0.0))
+    assert not fast.valid or fast.clearance >= 0.05 - 1e-9
+    slow = p.evaluate(post, line_path(1.5, 0.0), VelocityCommand(0.3, 0.0))
+    assert slow.valid and slow.clearance >= 0.04 - 1e-9
+
+
 def test_the_speed_cap_leaves_turning_on_the_spot():
     p = planner()
     choice = p.evaluate(np.zeros((0, 2)), line_path(1.5, 0.0), STOP, v_cap=0.0)

@@ -92,8 +92,14 @@ class DwaPlanner:
     """``DwaPlanner(radius, v_max, omega_max, acc_max, alpha_max, period, params)``."""
 
     def __init__(self, radius: float, v_max: float, omega_max: float, acc_max: float, alpha_max: float,
-                 period: float, params: DwaParams = DwaParams()):
+                 period: float, params: DwaParams = DwaParams(),
+                 speed_padding: tuple[tuple[float, ...], tuple[float, ...]] | None = None):
         self.radius = float(radius)
+        # ROS' footprint scaling with speed, here after the protective fields: (speed bounds,
+        # lateral margins) per range; an arc at speed v keeps radius + max(footprint_padding,
+        # the margin of v's range) clear, so passing an obstacle fast does not enter the field.
+        self.speed_padding = None if speed_padding is None else (np.asarray(speed_padding[0], dtype=np.float64),
+                                                                 np.asarray(speed_padding[1], dtype=np.float64))
         self.v_max, self.omega_max = float(v_max), float(omega_max)
         self.acc_max, self.alpha_max = float(acc_max), float(alpha_max)
         self.period = float(period)
@@ -131,6 +137,17 @@ class DwaPlanner:
         x = np.where(straight[:, None], v[:, None] * t, v[:, None] / safe_w * np.sin(th))
         y = np.where(straight[:, None], 0.0, v[:, None] / safe_w * (1.0 - np.cos(th)))
         return x, y, th
+
+    def lethal_radius(self, v: np.ndarray) -> np.ndarray:
+        """(S,) m: the distance an arc at speed ``v`` keeps from every point (the inscribed radius,
+        widened with speed like the protective fields when ``speed_padding`` is given)."""
+        v = np.asarray(v, dtype=np.float64)
+        if self.speed_padding is None:
+            return np.full(v.shape, self.inscribed)
+        bounds, margins = self.speed_padding
+        k = np.minimum(np.searchsorted(bounds, v, side="left"), bounds.size - 1)
+        pad = np.maximum(self.params.footprint_padding, margins[k])
+        return self.radius + np.where(v > 0.0, pad, self.params.footprint_padding)
 
     def cost_of_distance(self, d: np.ndarray) -> np.ndarray:
         """costmap_2d's inflation: cost (0..254) of a point ``d`` m from the nearest obstacle."""
@@ -174,6 +191,8 @@ class DwaPlanner:
             dmin = np.full(n_s, math.inf)
             occ = np.zeros(n_s)
         ok = (occ < INSCRIBED) & ((v <= v_cap) | (v <= 0.0))
+        if self.speed_padding is not None:
+            ok &= dmin > self.lethal_radius(v)
         in_place = v <= p.min_vel_trans
         # base_local_planner's minimum velocities: a pair must translate at min_vel_trans or turn
         # at min_vel_theta (no creeping on the spot; standing still is never a choice).

@@ -271,8 +271,10 @@ class DwaFollower(_PlanFollower):
         from agv_runtime.planning.obstacle_memory import ObstacleMemory
 
         r = cfg.robot
+        fc = cfg.safety.fields
+        padding = (tuple(fc.speed_ranges), tuple(fc.lateral_margins)) if fc.enabled else None
         self.dwa = DwaPlanner(r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period,
-                              params if params is not None else DwaParams())
+                              params if params is not None else DwaParams(), speed_padding=padding)
         p = self.dwa.params
         self.oscillation = OscillationGuard(p.min_vel_trans, p.oscillation_reset_dist, p.oscillation_reset_angle)
         self.mb = move_base
