@@ -7,8 +7,9 @@ a family from seed ``--seed`` + k, run in worker processes (see nav_worlds and n
 
 Runs every scenario of config/scenarios/ (or the ones named) in fast mode
 (agv_runtime.devtools.sim.fast.run_core: the runtime's RuntimeCore tick against the simulated world) once per
-planner: the hybrid planner and the two baselines (raw safe-A* path + pure pursuit, and a
-classic DWA on the same path), all three inside the same RuntimeCore, so the pose estimator,
+planner: the hybrid planner and the two baselines (raw safe-A* path + pure pursuit, and
+move_base + a textbook DWA, see agv_runtime.devtools.sim.baselines.DwaFollower), all three inside
+the same RuntimeCore, so the pose estimator,
 safety supervisor and kinematics are identical. Prints a table of success, time, path length,
 minimum clearance, pose error (RMS, max), replans and safety stop events per scenario and
 planner, or one JSON object; below it, per planner, the stop events and the minimum clearance

@@ -222,9 +222,10 @@ class PursuitPlanner(_PlanFollower):
         return cmd, "pursuit"
 
 
-# m: the DWA keeps its speeds' protective fields clear of the returns by this much (3 sigma of
-# the LiDAR's range noise in the simulator and of the LMS111's typical error).
-FIELD_NOISE_MARGIN = 0.03
+# m: the DWA keeps its speeds' protective fields clear of the returns by this much (1.5 sigma of
+# the simulated LiDAR's range noise; 0.03 closed doorways of 2 (r + 0.05) m: the posts sit
+# 0.03 m outside the creep range's field).
+FIELD_NOISE_MARGIN = 0.015
 
 
 @dataclass(frozen=True)
