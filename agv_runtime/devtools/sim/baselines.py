@@ -346,7 +346,9 @@ class DwaFollower(_PlanFollower):
         skip = None
         if perception is not None:
             # Returns of tracked moving people clear but do not mark (no trail in the layer).
-            for x, y, _, _, r in np.asarray(perception.people, dtype=np.float64).reshape(-1, 5):
+            people = np.asarray(perception.people, dtype=np.float64)
+            # Rows are [x, y, vx, vy, radius, ...] (5 or more columns, see robust.Perception).
+            for x, y, _, _, r in (people.reshape(people.shape[0], -1)[:, :5] if people.size else ()):
                 self.memory.clear_disk(float(x), float(y), float(r) + 0.1)
             skip = perception.moving_beams
         self.memory.update(scan, pose, skip)
