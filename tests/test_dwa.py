@@ -216,3 +216,29 @@ def _open_hall():
     occ = np.zeros((200, 200), dtype=np.int8)
     occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = 100
     return cfg, GridMap(occ, 0.05, 0.0, 0.0)
+
+
+def test_follower_does_not_mark_tracked_people_in_its_obstacle_layer():
+    """A moving person's returns clear but do not mark the layer the global plan is re-planned
+    on (no trail), and cells already marked where a tracked person stands are forgotten."""
+    from agv_runtime.devtools.sim.baselines import make_core
+    from agv_runtime.planning.global_planner import GlobalPlanner
+    from agv_runtime.planning.robust import Perception
+
+    cfg, grid = _open_hall()
+    follower = make_core(cfg, grid, "dwa").planner
+    plan = GlobalPlanner(grid, cfg.robot.radius, cfg.planner.global_).plan((2.0, 5.0), (8.0, 5.0))
+    follower.install_plan(plan, is_replan=False)
+    ranges = np.full(541, 25.0)
+    ranges[260:281] = 1.5  # a person 1.5 m ahead (beams around 0 deg)
+    pose = Pose2D(2.0, 5.0, 0.0)
+    s0 = Scan.from_ranges(0.0, -135 * DEG, 0.5 * DEG, ranges, range_max=20.0)
+    follower.step(s0, pose, 0.0)  # untracked: the returns mark
+    assert follower.memory.points_near(3.5, 5.0, 0.3).shape[0] > 0
+    person = np.zeros((1, 11))
+    person[0, :5] = (3.5, 5.0, -0.5, 0.0, 0.25)
+    moving = np.zeros(541, dtype=bool)
+    moving[260:281] = True
+    s1 = Scan.from_ranges(0.05, -135 * DEG, 0.5 * DEG, ranges, range_max=20.0)
+    follower.step(s1, pose, 0.05, Perception(person, moving))
+    assert follower.memory.points_near(3.5, 5.0, 0.3).shape[0] == 0
