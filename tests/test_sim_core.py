@@ -130,7 +130,9 @@ def test_baselines_run_under_the_same_safety_supervisor():
     for planner in ("astar_pursuit", "dwa"):
         res = run_scenario_core(scn, cfg, grid, planner)
         assert res.summary.reached and not res.summary.collision, planner
-        assert res.summary.extra["planner"] == planner and res.summary.replans == 0
+        assert res.summary.extra["planner"] == planner
+        # Pure pursuit never replans; the DWA baseline is move_base: it re-plans on its layer.
+        assert res.summary.replans == 0 if planner == "astar_pursuit" else res.summary.replans >= 1
     # Pure pursuit is blind to the unknown box on its path: the supervisor stops it in front.
     scn, cfg, grid = setup("paper_unknown_static")
     res = run_core(scn.world(grid), scn.start, scn.goals, cfg, grid, core_settings_for(scn, cfg, "astar_pursuit"), 20.0)
