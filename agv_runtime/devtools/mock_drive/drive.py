@@ -484,7 +484,11 @@ class MockDrive:
     def advance(self, now: float) -> None:
         """One tick at time ``now`` (s): physics, watchdogs, heartbeats, TPDOs."""
         with self._lock:
-            dt = 0.0 if self._last_tick is None else max(0.0, now - self._last_tick)
+            if self._last_tick is not None and now < self._last_tick:
+                # The ticker read the clock before a caller's advance() to a later time got the
+                # lock: time never runs backwards here, or the next tick would count twice.
+                now = self._last_tick
+            dt = 0.0 if self._last_tick is None else now - self._last_tick
             self._last_tick = now
             for n in list(self.nodes.values()):
                 self._watchdog(n, now)
