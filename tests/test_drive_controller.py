@@ -11,6 +11,7 @@ import pytest
 from agv_runtime.drivers.cia402 import DriveError, EventKind, FaultKind
 from agv_runtime.drivers.cia402.state_machine import State402
 from tests.drive_rig import Rig, latest, until
+from tests.waiting import ManualClock
 
 RPM = 2 * math.pi / 60  # rad/s per rpm
 
@@ -448,5 +449,39 @@ def test_frames_are_reported_for_recording():
             await asyncio.sleep(0.1)
             assert ("tx", 0x000) in seen and ("tx", 0x601) in seen
             assert ("rx", 0x581) in seen and ("rx", 0x701) in seen and ("rx", 0x181) in seen
+
+    run(body())
+
+
+def test_a_stalled_supervisor_does_not_blame_the_drives_for_its_own_pause():
+    # The controller on a clock that only the test moves: every heartbeat is stamped T0, and
+    # supervise(now) is called at chosen times. After a gap of more than half the heartbeat
+    # timeout (this process was stalled), the drives get one heartbeat period for the frames
+    # queued during the stall before they are judged; a drive that stays silent is then lost.
+    async def body():
+        async with Rig("zlac8015d") as rig:
+            clock = ManualClock()
+            rig.ctl = rig.controller(clock=clock, on_event=rig.events.append)
+            await rig.start(run=False)
+            t0 = clock()  # heartbeat timeout 0.25 s: the rig's 100 ms heartbeat x 2.5
+            rig.ctl.supervise(t0 + 0.02)
+            rig.ctl.supervise(t0 + 0.40)  # 380 ms since the last step: a stall, not a silent drive
+            assert rig.ctl.fault is None
+            rig.ctl.supervise(t0 + 0.45)  # still within one heartbeat period of the stall
+            assert rig.ctl.fault is None
+            rig.ctl.supervise(t0 + 0.51)  # on time again, still no newer heartbeat: lost
+            assert rig.ctl.fault is not None and rig.ctl.fault.kind is FaultKind.HEARTBEAT_LOST
+        async with Rig("zlac8015d") as rig:
+            clock = ManualClock()
+            rig.ctl = rig.controller(clock=clock, on_event=rig.events.append)
+            await rig.start(run=False)
+            t0 = clock()
+            timeout = rig.ctl.settings.heartbeat_timeout
+            k = 1
+            while rig.ctl.fault is None:  # steps on time: judged at the first step past the timeout
+                rig.ctl.supervise(t0 + 0.02 * k)
+                k += 1
+            assert 0.02 * (k - 1) == pytest.approx(timeout + 0.01)
+            assert rig.ctl.fault.kind is FaultKind.HEARTBEAT_LOST
 
     run(body())

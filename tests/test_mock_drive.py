@@ -146,3 +146,20 @@ def test_heartbeat_producer_and_zlac_comm_loss_stop(setup):
     assert mock.node().comm_loss_trips == 1 and mock.node().get(0x60FF, 2) == 0
     step(mock, 0.15)
     assert abs(mock.rpm(axis=1)) < 1
+
+
+def test_zlac_comm_loss_watchdog_waits_out_a_stall_of_this_process(setup):
+    mock, node, net = setup
+    sdo = node.sdo
+    sdo.download(0x2000, 0, (100).to_bytes(2, "little"))
+    for cw in (0x06, 0x07, 0x0F):
+        sdo.download(0x6040, 0, cw.to_bytes(2, "little"))
+    sdo.download(0x6060, 0, b"\x03")
+    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))
+    mock.advance(mock.test_clock.advance(0.3))  # one tick 300 ms late: the process was stalled
+    assert mock.node().comm_loss_trips == 0
+    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))  # what the master sent meanwhile
+    step(mock, 0.08)  # 80 ms of silence: below the 100 ms limit
+    assert mock.node().comm_loss_trips == 0
+    step(mock, 0.05)  # the master really is silent now
+    assert mock.node().comm_loss_trips == 1 and mock.node().get(0x60FF, 2) == 0

@@ -65,6 +65,7 @@ class MockNode:
     last_master_hb: Optional[float] = None  # cia402 0x1016 consumer
     comm_lost: bool = False
     comm_loss_trips: int = 0
+    watch_after: float = float("-inf")  # comm-loss watchdog paused until then (a stall of this process)
     sdo_requests: int = 0
     rpdos: int = 0
     bad_pdos: int = 0
@@ -491,7 +492,7 @@ class MockDrive:
             dt = 0.0 if self._last_tick is None else now - self._last_tick
             self._last_tick = now
             for n in list(self.nodes.values()):
-                self._watchdog(n, now)
+                self._watchdog(n, now, dt)
                 self._physics(n, dt)
                 if n.silent:
                     continue
@@ -502,11 +503,23 @@ class MockDrive:
                 if n.nmt == codec.NmtState.OPERATIONAL:
                     self._send_tpdos(n, now)
 
-    def _watchdog(self, n: MockNode, now: float) -> None:
+    def _stalled(self, n: MockNode, now: float, dt: float, limit: float) -> bool:
+        """True while the master's silence cannot be judged: this tick came more than half the
+        watchdog ``limit`` after the previous one, so this process (which runs the master too, in
+        tests) was stalled, and the master's frames sent meanwhile still wait in the receive
+        queue. A real drive does not pause with the master; the mock gives the queue a quarter
+        of the limit to drain."""
+        if limit > 0 and dt > limit / 2:
+            n.watch_after = now + limit / 4
+        return now < n.watch_after
+
+    def _watchdog(self, n: MockNode, now: float, dt: float = 0.0) -> None:
         if n.comm_lost:
             return
         if n.profile == "zlac8015d":
             limit = n.get(0x2000) / 1000.0
+            if self._stalled(n, now, dt, limit):
+                return
             if limit > 0 and n.state is State402.OPERATION_ENABLED and n.last_master_rx is not None \
                     and now - n.last_master_rx > limit:
                 n.comm_lost = True
@@ -516,6 +529,8 @@ class MockDrive:
             return
         consumer = n.get(0x1016, 1)
         limit = (consumer & 0xFFFF) / 1000.0
+        if self._stalled(n, now, dt, limit):
+            return
         if not consumer or limit <= 0 or n.last_master_hb is None or now - n.last_master_hb <= limit:
             return  # monitoring starts with the first heartbeat (CiA 301)
         n.comm_lost = True

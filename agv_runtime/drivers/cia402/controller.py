@@ -110,6 +110,8 @@ class DriveController:
         self._last_command = 0.0
         self._last_rpdo = 0.0
         self._last_recovery = 0.0
+        self._last_supervise: Optional[float] = None
+        self._judge_heartbeats_at = 0.0
         self._recovery: Optional[asyncio.Task] = None
         self._background: set[asyncio.Task] = set()
         self._sending_zero = False
@@ -254,11 +256,22 @@ class DriveController:
         return max(period, due - now)
 
     def supervise(self, now: float) -> None:
-        """One supervision step at time ``now`` (what :meth:`run` does every period)."""
+        """One supervision step at time ``now`` (what :meth:`run` does every period).
+
+        After a step that comes more than half a heartbeat timeout after the previous one (this
+        process was stalled: CPU load, a long GC pause), drive heartbeats are judged again only
+        one heartbeat period later: the heartbeats that arrived during the stall are still
+        queued behind this step (python-can's reader, the loop's ready queue) and a drive that
+        kept talking must not be declared lost for this computer's own pause. A drive that
+        really went silent is then caught at most one heartbeat period later."""
         s = self.settings
         timeout = s.heartbeat_timeout
+        if self._last_supervise is not None and now - self._last_supervise > timeout / 2:
+            self._judge_heartbeats_at = now + s.heartbeat_ms / 1000.0
+        self._last_supervise = now
+        judge = now >= self._judge_heartbeats_at
         for node in self._nodes:
-            if node.enabled and node.last_heartbeat is not None and now - node.last_heartbeat > timeout:
+            if judge and node.enabled and node.last_heartbeat is not None and now - node.last_heartbeat > timeout:
                 self._report(DriveFault(
                     FaultKind.HEARTBEAT_LOST, node.node_id,
                     f"drive node {node.node_id}: no heartbeat for {now - node.last_heartbeat:.3f} s "
