@@ -14,6 +14,7 @@ from agv_runtime.config import load_config
 from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 from agv_runtime.devtools.mock_drive import MockDrive
+from tests import waiting
 
 # Short timeouts so every fault path runs in well under a second (heartbeat loss after 250 ms).
 FAST = [
@@ -99,16 +100,13 @@ class Rig:
         return [e for e in self.events if e.kind == event_kind]
 
 
-async def until(pred, timeout: float = 2.0, step: float = 0.005) -> bool:
-    end = time.monotonic() + timeout
-    while time.monotonic() < end:
-        if pred():
-            return True
-        await asyncio.sleep(step)
-    return bool(pred())
+async def until(pred, timeout: float = waiting.DEADLINE, step: float = 0.005) -> bool:
+    """True once ``pred()`` holds (checked every ``step`` s), False after ``timeout`` s: a
+    deadline for a failing test only, so generous by default (tests/waiting.py)."""
+    return bool(await waiting.until(pred, timeout, step))
 
 
-async def latest(rig: Rig, cob: int, want: bytes, timeout: float = 1.0) -> bytes:
+async def latest(rig: Rig, cob: int, want: bytes, timeout: float = waiting.DEADLINE) -> bytes:
     """Wait until the newest frame the sniffer saw on ``cob`` is ``want``; return the newest."""
 
     def newest():

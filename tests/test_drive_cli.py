@@ -2,6 +2,7 @@
 
 import json
 import threading
+import time
 import uuid
 
 import can
@@ -15,18 +16,31 @@ FAST = ["--set", "drives.heartbeat_ms=100", "--set", "drives.sdo_timeout=0.2", "
 
 
 def _with_mock(profile, argv, inject=None):
+    """Run drive-jog against a mock; ``inject(mock)`` once the jog is under way (the wheels
+    turn), so a fault lands in the jog and never in the bring-up, however slow the machine."""
     channel = f"cli-{uuid.uuid4().hex[:8]}"
     cfg = load_config(None, [f"drives.profile={profile}"])
     bus = can.Bus(interface="virtual", channel=channel)
     mock = MockDrive.from_config(bus, cfg.drives).start()
-    timer = threading.Timer(0.4, inject, (mock,)) if inject else None
-    if timer:
-        timer.start()
+    done = threading.Event()
+
+    def when_jogging():
+        end = time.monotonic() + 30.0
+        while not done.is_set() and time.monotonic() < end:
+            if abs(mock.rpm(axis=0)) > 5:
+                inject(mock)
+                return
+            time.sleep(0.005)
+
+    watcher = threading.Thread(target=when_jogging, daemon=True) if inject else None
+    if watcher:
+        watcher.start()
     try:
         return main(["drive-jog", "--set", f"can.channel={channel}", "--set", f"drives.profile={profile}", *FAST, *argv]), mock
     finally:
-        if timer:
-            timer.cancel()
+        done.set()
+        if watcher:
+            watcher.join(5.0)
         mock.stop()
         bus.shutdown()
 
@@ -35,10 +49,13 @@ def test_drive_jog_json_lines_then_stop_and_disable(capsys):
     rc, mock = _with_mock("cia402", ["--left", "30", "--right", "-30", "--seconds", "0.6", "--json"])
     assert rc == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
-    assert len(rows) >= 6
+    assert len(rows) >= 2
     assert all(set(r) == {"t", "left_rpm", "right_rpm", "left_pos", "right_pos", "state"} for r in rows)
     ts = [r["t"] for r in rows]
-    assert all(0.05 < b - a < 0.2 for a, b in zip(ts[:-2], ts[1:-1]))  # every ~100 ms
+    # One line per 100 ms on schedule, never early (at 0, 0.1, ..., 0.5 s; a stall of this
+    # process delays lines, it cannot add any), then the line at the end.
+    assert all(t >= 0.1 * k - 1e-6 for k, t in enumerate(ts[:-1])) and ts == sorted(ts)
+    assert 1 <= len(ts) - 1 <= 6 and ts[-1] >= 0.6
     last = rows[-1]
     assert last["left_rpm"] == pytest.approx(30, abs=1.5)  # + = forward
     assert last["right_rpm"] == pytest.approx(-30, abs=1.5)  # turning in place to the right

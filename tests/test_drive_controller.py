@@ -21,7 +21,22 @@ def h(text: str) -> bytes:
 
 
 def run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 20))
+    return asyncio.run(asyncio.wait_for(coro, 60))
+
+
+async def command_until(rig: Rig, left: float, right: float, pred, period: float = 0.05) -> bool:
+    """Command the wheels every ``period`` s, as the control loop does, until ``pred()`` holds
+    (a generous deadline: a loaded machine makes this slower, never false)."""
+    async def step():
+        rig.ctl.command_wheels(left, right)
+        await asyncio.sleep(period)  # the control period, not a wait for a result
+        return pred()
+
+    end = time.monotonic() + 10.0
+    while time.monotonic() < end:
+        if await step():
+            return True
+    return bool(pred())
 
 
 # Master -> drive frames of a cia402 node-1 bring-up with tests.drive_rig.FAST, written out by
@@ -186,9 +201,12 @@ def test_cia402_rpdo_bytes_signs_and_feedback():
             rig.ctl.command_wheels(100 * RPM, 100 * RPM)  # both wheels forward at 100 rpm
             assert await latest(rig, 0x201, h("64 00 00 00")) == h("64 00 00 00")
             assert await latest(rig, 0x202, h("9C FF FF FF")) == h("9C FF FF FF")  # mirrored right motor: -100 rpm
-            for _ in range(12):
-                rig.ctl.command_wheels(100 * RPM, 100 * RPM)
-                await asyncio.sleep(0.05)
+            def settled():
+                fb = rig.ctl.feedback()
+                return (fb.left_rad_s == pytest.approx(100 * RPM, rel=0.02) and fb.left_pos_rad > 0.3
+                        and fb.right_rad_s == pytest.approx(100 * RPM, rel=0.02) and fb.right_pos_rad > 0.3)
+
+            assert await command_until(rig, 100 * RPM, 100 * RPM, settled)
             fb = rig.ctl.feedback()
             assert fb.left_rad_s == pytest.approx(100 * RPM, rel=0.02)
             assert fb.right_rad_s == pytest.approx(100 * RPM, rel=0.02)
@@ -213,21 +231,27 @@ def test_zlac_saturation_keeps_ratio_and_position_wraps():
             rig.ctl.command_wheels(400 * RPM, 200 * RPM)  # over the limit: scaled to 200 / 100 rpm
             assert await latest(rig, 0x201, h("C8 00 00 00 9C FF FF FF")) == h("C8 00 00 00 9C FF FF FF")
             positions = []
-            for _ in range(10):
-                rig.ctl.command_wheels(400 * RPM, 200 * RPM)
-                await asyncio.sleep(0.05)
-                positions.append(rig.ctl.feedback().left_pos_rad)
+
+            def settled():
+                fb = rig.ctl.feedback()
+                positions.append(fb.left_pos_rad)
+                return (len(positions) >= 10 and fb.left_rad_s == pytest.approx(200 * RPM, rel=0.03)
+                        and fb.right_rad_s == pytest.approx(100 * RPM, rel=0.03))
+
+            assert await command_until(rig, 400 * RPM, 200 * RPM, settled)
             assert all(b >= a for a, b in zip(positions, positions[1:]))  # no jump at the wrap
             fb = rig.ctl.feedback()
             assert fb.left_rad_s == pytest.approx(200 * RPM, rel=0.03)
             assert fb.right_rad_s == pytest.approx(100 * RPM, rel=0.03)
             # Let the command time out and the wheels stop, so feedback and drive agree exactly.
-            assert await until(lambda: abs(rig.mock.rpm(axis=0)) < 0.01, 2.0)
-            await asyncio.sleep(0.1)
-            raw_left = rig.mock.node().get(0x6064, 1)
-            assert raw_left < 0  # the drive's 32-bit counter did wrap
-            travelled = ((raw_left - start) % 2**32) / 16384 * 2 * math.pi
-            assert rig.ctl.feedback().left_pos_rad == pytest.approx(travelled, abs=1e-3)
+            assert await until(lambda: abs(rig.mock.rpm(axis=0)) < 0.01)
+
+            def travelled() -> float:
+                return ((rig.mock.node().get(0x6064, 1) - start) % 2**32) / 16384 * 2 * math.pi
+
+            # The next TPDOs carry the standstill position.
+            assert await until(lambda: abs(rig.ctl.feedback().left_pos_rad - travelled()) < 1e-3)
+            assert rig.mock.node().get(0x6064, 1) < 0  # the drive's 32-bit counter did wrap
 
     run(body())
 
@@ -238,7 +262,7 @@ def test_command_timeout_zeroes_the_wheels():
             await rig.start()
             rig.ctl.command_wheels(50 * RPM, 50 * RPM)
             assert await until(lambda: rig.mock.rpm(axis=0) > 40)
-            assert await until(lambda: rig.kinds(EventKind.COMMAND_TIMEOUT), 1.0)
+            assert await until(lambda: rig.kinds(EventKind.COMMAND_TIMEOUT))
             assert await latest(rig, 0x201, bytes(8)) == bytes(8)
             assert await until(lambda: abs(rig.mock.rpm(axis=0)) < 1)
             assert rig.ctl.healthy  # a timeout is not a fault
@@ -253,22 +277,22 @@ def test_heartbeat_loss_zeroes_survivor_quick_stops_and_recovers_on_return():
             rig.ctl.command_wheels(60 * RPM, 60 * RPM)
             assert await until(lambda: rig.mock.rpm(1) > 50)
             rig.mock.disconnect(2)  # right drive unplugged
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             fault = rig.ctl.fault
             assert fault.kind is FaultKind.HEARTBEAT_LOST and fault.node_id == 2
             assert not rig.ctl.healthy and rig.ctl.feedback().fault is fault
             assert await latest(rig, 0x201, bytes(4)) == bytes(4)  # survivor commanded to zero
             mark = time.monotonic()
             assert rig.ctl.command_wheels(60 * RPM, 60 * RPM) is False  # motion refused while faulted
-            await asyncio.sleep(0.15)
+            assert await until(lambda: len(rig.frames(0x201, since=mark)) >= 3)  # 50 ms keep-alive
             after = rig.frames(0x201, since=mark)
-            assert after and all(d == bytes(4) for _, d in after)  # keep-alive zeros only
+            assert all(d == bytes(4) for _, d in after)  # keep-alive zeros only
             assert await until(lambda: abs(rig.mock.rpm(1)) < 1)
             assert await until(lambda: (0x602, h("2B 40 60 00 02 00 00 00")) in rig.frames(0x602))  # quick stop, best effort
-            await asyncio.sleep(0.3)
+            assert await until(lambda: rig.kinds(EventKind.RECOVERY_FAILED))
             assert not rig.ctl.healthy  # still gone: recovery attempts fail
             rig.mock.power_cycle(2)  # plugged back in: boots with factory defaults
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
             assert rig.kinds(EventKind.RECOVERED)
             assert rig.mock.node(2).get(0x1017) == 100  # fully re-initialised
             assert rig.mock.state(2) is State402.OPERATION_ENABLED
@@ -285,15 +309,15 @@ def test_emcy_fault_then_fault_reset_recovery_and_persistent_fault():
             await rig.start()
             rig.ctl.command_wheels(40 * RPM, 40 * RPM)
             rig.mock.inject_emcy(0x2310, 0x03, persistent=True)  # continuous over-current
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             f = rig.ctl.fault
             assert f.kind is FaultKind.EMCY and f.code == 0x2310 and f.node_id == 1 and "0x2310" in f.message
             assert await latest(rig, 0x201, bytes(8)) == bytes(8)
             # The fault cause persists: fault reset does not clear it, recovery keeps failing.
-            assert await until(lambda: rig.kinds(EventKind.RECOVERY_FAILED), 2.0)
+            assert await until(lambda: rig.kinds(EventKind.RECOVERY_FAILED))
             assert not rig.ctl.healthy
             rig.mock.clear_fault()
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
             writes = [d for c, d in rig.frames(0x601) if d[:4] == h("2B 40 60 00")]
             cws = [d[4] for d in writes]
             i = cws.index(0x80)
@@ -308,16 +332,16 @@ def test_statusword_fault_without_emcy_and_left_operation_enabled():
         async with Rig("cia402") as rig:
             await rig.start()
             rig.mock.inject_fault(node=1)
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             assert rig.ctl.fault.kind is FaultKind.STATUSWORD_FAULT and rig.ctl.fault.node_id == 1
             assert await latest(rig, 0x202, bytes(4)) == bytes(4)
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
             # A drive that drops to Switch on disabled by itself (e.g. local control) is caught too.
             with rig.mock._lock:
                 rig.mock.node(2).state = State402.SWITCH_ON_DISABLED
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             assert rig.ctl.fault.kind is FaultKind.STATE_LOST and rig.ctl.fault.node_id == 2
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
 
     run(body())
 
@@ -327,9 +351,9 @@ def test_drive_reboot_is_a_fault_and_is_reinitialised():
         async with Rig("zlac8015d") as rig:
             await rig.start()
             rig.mock.power_cycle()
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             assert rig.ctl.fault.kind is FaultKind.REBOOTED
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
             assert rig.mock.node().get(0x2000) == 300
 
     run(body())
@@ -356,11 +380,11 @@ def test_sdo_abort_during_recovery_is_a_typed_event_then_recovers():
             await rig.start()
             rig.mock.abort_on(0x6060, 0, 0x08000022)
             rig.mock.inject_fault()
-            assert await until(lambda: rig.kinds(EventKind.RECOVERY_FAILED), 2.0)
+            assert await until(lambda: rig.kinds(EventKind.RECOVERY_FAILED))
             ev = rig.kinds(EventKind.RECOVERY_FAILED)[0]
             assert ev.fault.kind is FaultKind.SDO_ABORT and ev.fault.code == 0x08000022
             rig.mock.abort_on(0x6060, 0, 0)
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
 
     run(body())
 
@@ -391,15 +415,15 @@ def test_bus_off_error_frame_stops_and_recovers_warning_only_counts():
             rig.ctl.command_wheels(40 * RPM, 40 * RPM)
             warn = can.Message(is_error_frame=True, arbitration_id=0x004, data=bytes((0, 0x08, 0, 0, 0, 0, 0, 0)), is_extended_id=False)
             rig.sniffer_bus.send(warn)
-            assert await until(lambda: rig.kinds(EventKind.BUS_WARNING), 1.0)
+            assert await until(lambda: rig.kinds(EventKind.BUS_WARNING))
             assert rig.ctl.healthy and rig.ctl.error_frames == 1
             off = can.Message(is_error_frame=True, arbitration_id=0x040, data=bytes(8), is_extended_id=False)
             rig.sniffer_bus.send(off)
-            assert await until(lambda: rig.ctl.fault is not None, 1.0)
+            assert await until(lambda: rig.ctl.fault is not None)
             assert rig.ctl.fault.kind is FaultKind.BUS_OFF and rig.ctl.fault.node_id is None
             assert await latest(rig, 0x201, bytes(4)) == bytes(4)
             assert await latest(rig, 0x202, bytes(4)) == bytes(4)
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
 
     run(body())
 
@@ -415,10 +439,10 @@ def test_send_failure_stops_and_recovers_when_the_bus_is_back():
             assert rig.ctl.fault is not None and rig.ctl.fault.kind is FaultKind.SEND_FAILED
             assert "No buffer space" in rig.ctl.fault.message
             # Nothing gets through now; the drive's own 0x2000 watchdog stops the wheels.
-            assert await until(lambda: rig.mock.node().comm_loss_trips == 1, 1.5)
+            assert await until(lambda: rig.mock.node().comm_loss_trips == 1)
             assert await until(lambda: abs(rig.mock.rpm(axis=0)) < 1)
             rig.bus.failing = False
-            assert await until(lambda: rig.ctl.healthy, 3.0)
+            assert await until(lambda: rig.ctl.healthy)
             assert rig.kinds(EventKind.RECOVERED)
 
     run(body())
@@ -432,7 +456,7 @@ def test_cia402_drive_stops_itself_when_the_master_heartbeat_stops():
             assert await until(lambda: rig.mock.rpm(1) > 50)
             assert await latest(rig, 0x77F, b"\x05") == b"\x05"  # this computer's heartbeat
             rig.ctl.close()  # the master "dies": no heartbeat, no RPDOs
-            assert await until(lambda: rig.mock.state(1) is State402.QUICK_STOP_ACTIVE, 1.5)  # 0x6007 = 3
+            assert await until(lambda: rig.mock.state(1) is State402.QUICK_STOP_ACTIVE)  # 0x6007 = 3
             assert rig.mock.state(2) is State402.QUICK_STOP_ACTIVE
             assert await until(lambda: (0x081, h("30 81 11 00 00 00 00 00")) in rig.frames(0x081))
             assert await until(lambda: abs(rig.mock.rpm(1)) < 1 and abs(rig.mock.rpm(2)) < 1)
@@ -446,9 +470,8 @@ def test_frames_are_reported_for_recording():
             seen = []
             rig.ctl = rig.controller(on_frame=lambda d, m, t: seen.append((d, m.arbitration_id)))
             await rig.start(run=False)
-            await asyncio.sleep(0.1)
-            assert ("tx", 0x000) in seen and ("tx", 0x601) in seen
-            assert ("rx", 0x581) in seen and ("rx", 0x701) in seen and ("rx", 0x181) in seen
+            want = {("tx", 0x000), ("tx", 0x601), ("rx", 0x581), ("rx", 0x701), ("rx", 0x181)}
+            assert await until(lambda: want <= set(seen)), set(seen)  # the first TPDO may follow the bring-up
 
     run(body())
 

@@ -7,6 +7,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 import uuid
 from pathlib import Path
 
@@ -62,9 +63,17 @@ def test_controller_drives_a_mock_in_another_process(remote_mock):
         try:
             await ctl.start()
             sup = asyncio.create_task(ctl.run())
-            for _ in range(10):
-                ctl.command_wheels(50 * 2 * math.pi / 60, 50 * 2 * math.pi / 60)
-                await asyncio.sleep(0.05)
+            w = 50 * 2 * math.pi / 60
+
+            def settled():
+                fb = ctl.feedback()
+                return (fb.left_rad_s == pytest.approx(w, rel=0.05) and fb.right_rad_s == pytest.approx(w, rel=0.05)
+                        and fb.left_pos_rad > 0.5 and fb.right_pos_rad > 0.5)
+
+            end = time.monotonic() + 15.0  # a deadline for a failing test; under load it takes longer
+            while not settled() and time.monotonic() < end:
+                ctl.command_wheels(w, w)
+                await asyncio.sleep(0.05)  # the control period
             fb = ctl.feedback()
             assert ctl.healthy
             assert fb.left_rad_s == pytest.approx(50 * 2 * math.pi / 60, rel=0.05)
@@ -76,7 +85,7 @@ def test_controller_drives_a_mock_in_another_process(remote_mock):
         finally:
             ctl.close()
 
-    asyncio.run(asyncio.wait_for(body(), 20))
+    asyncio.run(asyncio.wait_for(body(), 40))
     # And the field engineer's bench test, as a process of its own.
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     out = subprocess.run(

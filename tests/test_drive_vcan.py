@@ -2,6 +2,7 @@
 
 import asyncio
 import math
+import time
 from pathlib import Path
 
 import pytest
@@ -30,9 +31,11 @@ def test_bring_up_and_jog_on_vcan0(profile):
         try:
             await ctl.start()
             sup = asyncio.create_task(ctl.run())
-            for _ in range(8):
-                ctl.command_wheels(40 * 2 * math.pi / 60, 40 * 2 * math.pi / 60)
-                await asyncio.sleep(0.05)
+            w = 40 * 2 * math.pi / 60
+            end = time.monotonic() + 15.0  # a deadline for a failing test
+            while time.monotonic() < end and ctl.feedback().left_rad_s != pytest.approx(w, rel=0.05):
+                ctl.command_wheels(w, w)
+                await asyncio.sleep(0.05)  # the control period
             assert ctl.healthy
             assert ctl.feedback().left_rad_s == pytest.approx(40 * 2 * math.pi / 60, rel=0.05)
             sup.cancel()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+import time
 
 import pytest
 
@@ -24,9 +25,11 @@ def test_redecoding_received_frames_gives_the_controllers_feedback_bit_for_bit(p
             await rig.start()
             g = rig.cfg.drives.gear_ratio
             snapshots = []
-            for k in range(12):
+            end = time.monotonic() + 15.0  # a deadline for a failing test; under load it takes longer
+            while len(snapshots) < 12 or not (snapshots[-1][1].left_pos_rad > 0.5 and snapshots[-1][1].right_pos_rad < -0.2):
+                assert time.monotonic() < end, "the wheels did not turn"
                 ctl.command_wheels(300 * 2 * math.pi / 60 / g, -150 * 2 * math.pi / 60 / g)
-                await asyncio.sleep(0.04)
+                await asyncio.sleep(0.04)  # the control period
                 n_rx = sum(1 for d, _, _ in received if d == "rx")
                 snapshots.append((n_rx, ctl.feedback()))
             rx = [(m, t) for d, m, t in received if d == "rx"]
