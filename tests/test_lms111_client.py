@@ -16,14 +16,17 @@ from agv_runtime.runtime.device_settings import lidar_settings
 from agv_runtime.drivers.lms111.errors import LidarError, ReplyTimeout, SopasError, StartupError
 from agv_runtime.drivers.lms111.scandata import decode_scandata
 from agv_runtime.devtools.mock_lidar import MockFaults, MockLms111, fixed_profile, replay_capture
+from tests.waiting import DEADLINE
 
 SAMPLES = Path(__file__).parent / "data" / "lms111_samples"
 DIALECTS = ["cola-a", "cola-b"]
 
 
 def lidar_cfg(port: int, dialect: str, **kw) -> Lms111Settings:
-    base = dict(host="127.0.0.1", port=port, dialect=dialect, reply_timeout=0.5, connect_timeout=0.5,
-                startup_timeout=2.0, status_poll_interval=0.05, stream_timeout=0.4, backoff_initial=0.05,
+    # Timeouts that are not what a test is about stay well above a stall of this loaded process
+    # (the stall, timeout and wrong-dialect tests pass their own short ones).
+    base = dict(host="127.0.0.1", port=port, dialect=dialect, reply_timeout=2.0, connect_timeout=2.0,
+                startup_timeout=5.0, status_poll_interval=0.05, stream_timeout=2.0, backoff_initial=0.05,
                 backoff_max=0.2, shutdown_timeout=0.5)
     base.update(kw)
     cfg = LidarConfig(**base)
@@ -47,7 +50,7 @@ class Harness:
     def kinds(self) -> list[str]:
         return [e.kind for e in self.events]
 
-    async def wait(self, pred, timeout: float = 3.0) -> None:
+    async def wait(self, pred, timeout: float = DEADLINE) -> None:
         deadline = time.monotonic() + timeout
         while not pred():
             if self.task is not None and self.task.done():
@@ -63,7 +66,7 @@ class Harness:
 
 
 def run(coro):
-    return asyncio.run(asyncio.wait_for(coro, 10))
+    return asyncio.run(asyncio.wait_for(coro, 60))
 
 
 @pytest.mark.parametrize("dialect", DIALECTS)
@@ -88,11 +91,10 @@ def test_startup_applies_scan_config_and_streams(dialect):
             await h.stop()
             assert not h.client.connected
             assert h.kinds()[:2] == ["connecting", "started"] and h.kinds()[-1] == "stopped"
-            await asyncio.sleep(0.05)
             # clean shutdown: subscription dropped, measurement stopped, connection closed
-            assert not mock.measuring and mock.connections == 0
+            await h.wait(lambda: not mock.measuring and mock.connections == 0)
             n = mock.stats.scans_sent
-            await asyncio.sleep(0.1)
+            await asyncio.sleep(0.1)  # a negative check: nothing may follow (a slow machine only weakens it)
             assert mock.stats.scans_sent == n
 
     run(main())
@@ -102,7 +104,7 @@ def test_startup_applies_scan_config_and_streams(dialect):
 def test_stall_gives_stale_then_reconnect(dialect):
     async def main():
         async with MockLms111(dialect=dialect) as mock:
-            h = Harness(lidar_cfg(mock.port, dialect)).start()
+            h = Harness(lidar_cfg(mock.port, dialect, stream_timeout=0.4)).start()
             await h.wait(lambda: len(h.frames) >= 3)
             mock.faults.stall_stream = True
             await h.wait(lambda: "stale" in h.kinds())
@@ -180,7 +182,7 @@ def test_garbage_and_split_telegrams(dialect):
         faults = MockFaults(garbage_bytes=40, split_telegrams=True)
         async with MockLms111(dialect=dialect, faults=faults, seed=7) as mock:
             h = Harness(lidar_cfg(mock.port, dialect, stream_timeout=2.0)).start()
-            await h.wait(lambda: len(h.frames) >= 10, timeout=5.0)
+            await h.wait(lambda: len(h.frames) >= 10)
             st = h.client.stats
             assert st.framing.junk_bytes > 0
             assert h.client.stats.connections == 1
@@ -258,7 +260,7 @@ def test_sfa_errors_have_meaning_and_replies_match_among_scans(dialect):
 def test_wrong_dialect_is_silence_and_a_reply_timeout():
     async def main():
         async with MockLms111(dialect="cola-b") as mock:
-            h = Harness(lidar_cfg(mock.port, "cola-a")).start(once=True)
+            h = Harness(lidar_cfg(mock.port, "cola-a", reply_timeout=0.5)).start(once=True)
             with pytest.raises(ReplyTimeout, match="SetAccessMode.*lidar.dialect=cola-a"):
                 await h.task
             assert mock.stats.commands == 0
