@@ -53,6 +53,22 @@ def state(k: int) -> dict:
                                   "tracking", health, subgoal=2, goal=(3.0, 1.0, None))
 
 
+async def subscribed(tel: Telemetry, *names: str) -> None:
+    """Until the robot's publishers ``names`` see a matching subscriber (Zenoh's matching status):
+    what is published from then on reaches the client's subscribers."""
+    assert await wait_for(lambda: all(tel._pubs[n].matching_status.matching for n in names), 10.0), names
+
+
+async def routed(session: zenoh.Session, *keys: str) -> None:
+    """Until ``session`` knows a subscriber for each key, so a put there is not dropped."""
+    pubs = [session.declare_publisher(k) for k in keys]
+    try:
+        assert await wait_for(lambda: all(p.matching_status.matching for p in pubs), 10.0), keys
+    finally:
+        for p in pubs:
+            p.undeclare()
+
+
 async def _connected(tel: Telemetry, client: zenoh.Session, key: str):
     """A pull subscriber on the client that has provably received one sample from the robot."""
     sub = client.declare_subscriber(key, zenoh.handlers.FifoChannel(256))
@@ -83,7 +99,7 @@ def test_state_scan_path_diagnostics_reach_a_subscriber():
                 scans = client.declare_subscriber("agv/r1/scan", zenoh.handlers.FifoChannel(64))
                 paths = client.declare_subscriber("agv/r1/path", zenoh.handlers.FifoChannel(64))
                 diags = client.declare_subscriber("agv/r1/diagnostics", zenoh.handlers.FifoChannel(64))
-                await asyncio.sleep(0.3)  # declarations propagate
+                await subscribed(tel, "scan", "path", "diagnostics")
                 r = np.linspace(1.0, 5.0, 541)
                 r[0] = np.nan
                 scan = Scan.from_ranges(5.0, -2.356, np.deg2rad(0.5), r)
@@ -96,12 +112,15 @@ def test_state_scan_path_diagnostics_reach_a_subscriber():
                 assert tel.publish_diagnostics({"timing": {"p99": np.float64(1.5)}}, now=10.0)
                 assert not tel.publish_diagnostics({"x": 1}, now=10.5)
                 assert tel.publish_diagnostics({"x": 2}, now=11.0)
-                got_scans = await wait_for(lambda: drain(scans) or None)
-                got_paths = await wait_for(lambda: drain(paths) or None)
-                await asyncio.sleep(0.2)
-                got_diags = drain(diags)
-                got_scans += drain(scans)
-                got_paths += drain(paths)
+                got_scans, got_paths, got_diags = [], [], []
+
+                def everything():
+                    got_scans.extend(drain(scans))
+                    got_paths.extend(drain(paths))
+                    got_diags.extend(drain(diags))
+                    return len(got_scans) >= 3 and len(got_paths) >= 2 and len(got_diags) >= 2
+
+                await wait_for(everything, 10.0)
                 assert len(got_scans) == 3
                 s0 = got_scans[0]
                 assert len(s0["ranges"]) == 55 and s0["ranges"][0] is None
@@ -130,9 +149,10 @@ def test_goals_validated_and_queued_when_commands_accepted():
                 await _connected(tel, client, "agv/r1/state")
                 rejected = client.declare_subscriber("agv/r1/cmd/rejected", zenoh.handlers.FifoChannel(64))
                 accepted = client.declare_subscriber("agv/r1/cmd/accepted", zenoh.handlers.FifoChannel(64))
-                await asyncio.sleep(0.3)
+                await subscribed(tel, "cmd/rejected", "cmd/accepted")
+                await routed(client, "agv/r1/cmd/goal", "agv/r1/cmd/stop", "agv/r1/cmd/release")
                 client.put("agv/r1/cmd/goal", json.dumps({"x": 1.0, "y": 1.0, "theta": 0.5}))
-                cmd = await asyncio.wait_for(tel.commands.get(), 5.0)
+                cmd = await asyncio.wait_for(tel.commands.get(), 10.0)
                 assert isinstance(cmd, GoalCommand) and (cmd.x, cmd.y, cmd.theta) == (1.0, 1.0, 0.5)
                 ack = await wait_for(lambda: drain(accepted) or None)
                 assert ack[0]["command"] == "goal" and ack[0]["goal"]["x"] == 1.0
@@ -153,10 +173,10 @@ def test_goals_validated_and_queued_when_commands_accepted():
                     assert why in body["reason"] and body["command"] == "goal"
                 assert tel.commands.empty()
                 client.put("agv/r1/cmd/stop", json.dumps({"reason": "operator"}))
-                stop = await asyncio.wait_for(tel.commands.get(), 5.0)
+                stop = await asyncio.wait_for(tel.commands.get(), 10.0)
                 assert isinstance(stop, StopCommand) and stop.reason == "operator"
                 client.put("agv/r1/cmd/release", "")
-                assert isinstance(await asyncio.wait_for(tel.commands.get(), 5.0), ReleaseCommand)
+                assert isinstance(await asyncio.wait_for(tel.commands.get(), 10.0), ReleaseCommand)
                 assert tel.accepted == 3 and tel.rejected == len(bad)
             finally:
                 client.close()
@@ -173,7 +193,8 @@ def test_commands_refused_while_accept_commands_is_false():
             try:
                 await _connected(tel, client, "agv/r1/state")
                 rejected = client.declare_subscriber("agv/r1/cmd/rejected", zenoh.handlers.FifoChannel(64))
-                await asyncio.sleep(0.3)
+                await subscribed(tel, "cmd/rejected")
+                await routed(client, "agv/r1/cmd/goal", "agv/r1/cmd/stop")
                 client.put("agv/r1/cmd/goal", json.dumps({"x": 1.0, "y": 1.0}))
                 client.put("agv/r1/cmd/stop", "{}")
                 got = []
@@ -181,7 +202,7 @@ def test_commands_refused_while_accept_commands_is_false():
                 # Each command key has its own Zenoh callback thread: no order between them.
                 assert sorted(g["command"] for g in got) == ["goal", "stop"]
                 assert all("accept_commands is false" in g["reason"] for g in got)
-                await asyncio.sleep(0.1)
+                await asyncio.sleep(0.1)  # a negative check: nothing may be queued (load only weakens it)
                 assert tel.commands.empty() and tel.accepted == 0
             finally:
                 client.close()
@@ -198,7 +219,8 @@ def test_full_command_queue_refuses_with_a_reason():
             try:
                 await _connected(tel, client, "agv/r1/state")
                 rejected = client.declare_subscriber("agv/r1/cmd/rejected", zenoh.handlers.FifoChannel(64))
-                await asyncio.sleep(0.3)
+                await subscribed(tel, "cmd/rejected")
+                await routed(client, "agv/r1/cmd/release")
                 client.put("agv/r1/cmd/release", "")
                 client.put("agv/r1/cmd/release", "")
                 got = await wait_for(lambda: drain(rejected) or None)
@@ -352,10 +374,13 @@ def test_mtls_acl_example_lets_only_the_dispatcher_send_goals(tmp_path: Path):
             try:
                 await _connected(tel, dispatcher, "agv/robot1/state")
                 await _connected(tel, monitor, "agv/robot1/state")  # observers do see state
+                await routed(dispatcher, "agv/robot1/cmd/goal")
                 monitor.put("agv/robot1/cmd/goal", json.dumps({"x": 9.0, "y": 9.0}))
+                # Negative checks (the monitor's goal must never arrive): the grace periods give a
+                # wrongly admitted goal time to show; a slow machine can only weaken them.
                 await asyncio.sleep(0.5)
                 dispatcher.put("agv/robot1/cmd/goal", json.dumps({"x": 1.0, "y": 2.0}))
-                cmd = await asyncio.wait_for(tel.commands.get(), 5.0)
+                cmd = await asyncio.wait_for(tel.commands.get(), 10.0)
                 assert (cmd.x, cmd.y) == (1.0, 2.0)
                 await asyncio.sleep(0.3)
                 assert tel.commands.empty()  # the monitor's goal never arrived
