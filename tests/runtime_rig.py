@@ -16,6 +16,7 @@ from agv_runtime.runtime.app import RuntimeApp
 from agv_runtime.devtools.mock_drive import MockDrive
 from agv_runtime.devtools.mock_lidar import MockLms111, room_profile
 from agv_runtime.devtools.loopback import free_port
+from tests import waiting
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -36,14 +37,10 @@ def drain(sub) -> list[dict]:
         out.append(json.loads(s.payload.to_string()))
 
 
-async def wait_for(pred, timeout: float = 5.0, step: float = 0.01):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = pred()
-        if value:
-            return value
-        await asyncio.sleep(step)
-    return None
+async def wait_for(pred, timeout: float = waiting.DEADLINE, step: float = 0.01):
+    """``pred()``'s first truthy value, or None after ``timeout`` s (a deadline for a failing
+    test only; tests/waiting.py)."""
+    return await waiting.until(pred, timeout, step) or None
 
 
 class AppRig:
@@ -81,7 +78,7 @@ class AppRig:
             await self.lidar.stop()
             self.drive.stop()
 
-    async def until(self, pred, timeout: float = 8.0):
+    async def until(self, pred, timeout: float = 20.0):
         """Wait for a tick report satisfying ``pred``; returns it (or None)."""
         start = len(self.reports)
 
@@ -93,5 +90,5 @@ class AppRig:
 
         return await wait_for(check, timeout)
 
-    async def driving(self, timeout: float = 8.0):
+    async def driving(self, timeout: float = 20.0):
         return await self.until(lambda r: r.output.command.v > 0.2, timeout)

@@ -30,9 +30,9 @@ async def _drive_then(rig, inject, sees, reason: StopReason, turn_ok: bool = Fal
     """The robot drives; ``inject()``; the first tick for which ``sees(report)`` holds already
     commands v = 0 (omega too unless ``turn_ok``) with ``reason``, and the drive gets zero."""
     assert await rig.driving(), "the robot never started driving"
-    assert await wait_for(lambda: left_target(rig) != 0, 1.0), "the drive never got a non-zero target"
+    assert await wait_for(lambda: left_target(rig) != 0), "the drive never got a non-zero target"
     inject()
-    first = await rig.until(sees, 5.0)
+    first = await rig.until(sees)
     assert first is not None, "the runtime never saw the trigger"
     out = first.output
     assert out.command.v == 0.0, (out.command, out.safety.reason_names())
@@ -40,7 +40,7 @@ async def _drive_then(rig, inject, sees, reason: StopReason, turn_ok: bool = Fal
         assert out.command.omega == 0.0 and out.wheels == (0.0, 0.0)
     assert reason in out.safety.reasons
     if not turn_ok:
-        assert await wait_for(lambda: left_target(rig) == 0, 1.0), "the drive still has a non-zero target"
+        assert await wait_for(lambda: left_target(rig) == 0), "the drive still has a non-zero target"
     return first
 
 
@@ -97,14 +97,15 @@ def test_estop_over_zenoh_holds_until_release(tmp_path):
             client = client_session(rig.zenoh_port)
             try:
                 states = client.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(512))
-                assert await wait_for(lambda: drain(states), 5.0), "no state messages"
+                assert await wait_for(lambda: drain(states)), "no state messages"
                 key = "agv/t1/cmd/stop"
                 first = await _drive_then(rig, lambda: client.put(key, json.dumps({"reason": "test"})),
                                           lambda r: any(isinstance(c, EStop) for c in r.inputs.commands),
                                           StopReason.ESTOP)
                 assert first.output.safety.estop_latched
-                await asyncio.sleep(1.0)
-                assert rig.reports[-1].output.command.v == 0.0, "e-stop is latched"
+                n = len(rig.reports)
+                assert await wait_for(lambda: len(rig.reports) >= n + 20)  # a second of ticks at 20 Hz
+                assert all(r.output.command.v == 0.0 for r in rig.reports[n:]), "e-stop is latched"
                 client.put("agv/t1/cmd/release", b"{}")
                 assert await rig.driving(), "driving resumes after release"
             finally:
@@ -119,7 +120,7 @@ def test_zenoh_state_goal_and_refusal(tmp_path):
             try:
                 states = client.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(512))
                 rejected = client.declare_subscriber("agv/t1/cmd/rejected", zenoh.handlers.FifoChannel(16))
-                got = await wait_for(lambda: drain(states), 5.0)
+                got = await wait_for(lambda: drain(states))
                 assert got, "a Zenoh subscriber sees state messages"
                 s = got[-1]
                 for k in ("robot_id", "stamp", "pose", "velocity", "mode", "health", "subgoal", "goal", "confidence",
@@ -142,15 +143,16 @@ def test_zenoh_state_goal_and_refusal(tmp_path):
                         seen.extend(x for x in drain(states) if x["mode"] == "driving")
                         return [x for x in seen if x["pose"]["x"] > 2.0]
 
-                    st = await wait_for(moving, 3.0)
+                    st = await wait_for(moving)
                     assert seen and seen[-1]["goal"] == {"x": 14.0, "y": 8.0, "theta": None}
                     assert st, f"no driving state with pose x > 2.0 (last: {seen[-1]['pose'] if seen else None})"
                     paths = rig.app.telemetry.published  # the path went out too
                     assert paths > 0
                 else:
-                    rej = await wait_for(lambda: drain(rejected), 3.0)
+                    rej = await wait_for(lambda: drain(rejected))
                     assert rej and "accept_commands is false" in rej[0]["reason"]
-                    await asyncio.sleep(0.5)
+                    n = len(rig.reports)
+                    assert await wait_for(lambda: len(rig.reports) >= n + 10)  # ticks after the refusal
                     assert not any(isinstance(c, GoalRequest) for r in rig.reports for c in r.inputs.commands)
                     assert all(r.output.command.v == 0.0 for r in rig.reports)
                 replies = list(client.get("agv/t1/info", timeout=2.0))
@@ -180,9 +182,7 @@ def test_sd_notify_ready_watchdog_status_stopping(tmp_path):
     async def body():
         env = {"NOTIFY_SOCKET": sock_path, "WATCHDOG_USEC": "400000"}
         async with AppRig(tmp_path, env=env) as rig:
-            assert await wait_for(lambda: (pump(), any("WATCHDOG=1" in m for m in msgs))[1], 8.0)
-            await asyncio.sleep(0.6)
-            pump()
+            assert await wait_for(lambda: (pump(), sum(m == "WATCHDOG=1" for m in msgs) >= 3)[1])
         pump()
 
     try:
@@ -204,7 +204,7 @@ def test_start_up_heap_is_frozen_out_of_the_collector_while_running(tmp_path, fr
     async def body():
         assert gc.get_freeze_count() == 0
         async with AppRig(tmp_path, f"control.gc_freeze={str(freeze).lower()}") as rig:
-            assert await rig.until(lambda r: r.index >= 2, 5.0), "the loop never ticked"
+            assert await rig.until(lambda r: r.index >= 2), "the loop never ticked"
             frozen = gc.get_freeze_count()
             if freeze:
                 # Everything alive after start-up (tens of thousands of objects: modules, the
