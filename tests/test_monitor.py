@@ -154,7 +154,7 @@ def test_goal_arrives_at_the_robot_and_refusals_carry_the_reason():
         res = agv("goal", "1.5,1.0", "--theta", "0.5", "--robot", "r1", "--connect", robot.endpoint)
         assert res.returncode == 0, res.stderr
         assert res.stdout.strip() == "goal (1.500, 1.000, 0.500 rad) accepted by r1"
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 10.0  # a deadline for a failing test only
         while time.monotonic() < deadline and not robot.commands:
             time.sleep(0.02)
         assert len(robot.commands) == 1
@@ -170,7 +170,7 @@ def test_goal_arrives_at_the_robot_and_refusals_carry_the_reason():
         assert res.returncode == 0 and res.stdout.strip() == "stop accepted by r1", res.stderr
         res = agv("release", "--connect", robot.endpoint)
         assert res.returncode == 0 and res.stdout.strip() == "release accepted by r1", res.stderr
-        deadline = time.monotonic() + 3.0
+        deadline = time.monotonic() + 10.0  # a deadline for a failing test only
         while time.monotonic() < deadline and len(robot.commands) < 3:
             time.sleep(0.02)
         assert [type(c) for c in robot.commands] == [GoalCommand, StopCommand, ReleaseCommand]
@@ -184,7 +184,7 @@ def test_goal_refused_while_accept_commands_is_false():
         assert res.returncode == 1, res.stderr
         assert res.stdout.strip() == ("goal (1.500, 1.000) refused by r1: "
                                       "commands are disabled (telemetry.accept_commands is false)")
-        time.sleep(0.2)
+        time.sleep(0.2)  # a negative check: nothing may arrive (load can only weaken it)
         assert robot.commands == []
         # A robot id that is not alive: nothing is sent, one line, exit 2.
         res = agv("goal", "1,1", "--robot", "r7", "--connect", robot.endpoint)

@@ -247,17 +247,22 @@ def test_chunks_are_bounded_by_size(tmp_path: Path):
 
 
 def test_crash_loses_at_most_one_second_and_is_recovered(tmp_path: Path):
-    """Big chunks (never full), so only the age limit flushes; snapshot the file as a crash would."""
-    rec = McapRecorder(cfg(chunk_size=64 * 1024 * 1024, chunk_max_age=0.5), tmp_path / "rec")
+    """Big chunks (never full), so only the age limit flushes; snapshot the file as a crash would.
+    On the injected clock, in lock-step with the writer (each pose written before the clock moves
+    on 20 ms), so chunk ages are exact however slowly the writer thread runs."""
+    clock = FakeClock()
+    rec = McapRecorder(cfg(chunk_size=64 * 1024 * 1024, chunk_max_age=0.5), tmp_path / "rec", clock=clock)
     rec.start()
-    t0 = time.monotonic()
+    t0 = clock()
     stamps = []
-    while time.monotonic() - t0 < 1.6:
-        t = time.monotonic()
+    for _ in range(80):  # 1.6 s at 50 Hz
+        t = clock()
+        before = rec.status.messages
         rec.record_pose(Pose2D(t - t0, 0.0, 0.0), t)
         stamps.append(t)
-        time.sleep(0.02)
-    crash_at = time.monotonic()
+        wait_until(lambda: rec.status.messages >= before + 2)  # /pose and /tf written
+        clock.advance(0.02)
+    crash_at = clock()
     crashed = tmp_path / "crashed.mcap"
     shutil.copyfile(rec.files[0], crashed)  # what the disk holds at the crash
     rec.close()
@@ -329,8 +334,8 @@ def test_rotation_by_size_puts_map_and_channels_in_every_file(tmp_path: Path):
     rec.set_map(small_map(), t)
     for k in range(400):
         rec.record_scan(scan_at(t + 0.02 * k))
-        if k % 50 == 0:
-            time.sleep(0.15)  # let the writer's housekeeping see the file size
+        if k % 50 == 49:  # let the writer take these (its housekeeping, the size check, follows)
+            wait_until(lambda: len(rec._queue) == 0)
     rec.close()
     assert len(rec.files) >= 2
     total_scans = 0
@@ -348,12 +353,9 @@ def test_rotation_by_time(tmp_path: Path):
     rec = McapRecorder(cfg(max_file_seconds=10.0), tmp_path, clock=clock)
     rec.start()
     rec.record_pose(Pose2D(0, 0, 0), clock())
-    deadline = time.monotonic() + 3.0
-    while rec.status.messages < 2 and time.monotonic() < deadline:  # the first file is open
-        time.sleep(0.01)
+    wait_until(lambda: rec.status.messages >= 2)  # the first file is open
     clock.advance(11.0)
-    while len(rec.files) < 2 and time.monotonic() < deadline:
-        time.sleep(0.02)
+    wait_until(lambda: len(rec.files) >= 2)
     rec.record_pose(Pose2D(1, 0, 0), clock())
     rec.close()
     assert len(rec.files) == 2
@@ -402,7 +404,7 @@ def test_write_error_pauses_recording_with_one_alarm_and_never_raises(tmp_path: 
         clock.advance(0.01)  # chunks age out; stays below retry_seconds for the whole loop
     assert not rec.recording
     assert rec.record_scan(scan_at(t)) is False  # refused while paused, counted for the gap
-    time.sleep(0.3)  # several writer polls: no retry before retry_seconds, so no second alarm
+    time.sleep(0.3)  # a negative check over several writer polls: no retry before retry_seconds, so no second alarm
     status = rec.status
     assert status.state is RecorderState.SUSPENDED
     assert rec.health["state"] == "suspended" and rec.health["paused_since"] is not None

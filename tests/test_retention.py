@@ -454,10 +454,12 @@ def test_the_runtime_drives_on_through_a_full_disk_and_health_shows_the_pause(tm
                 while True:
                     ballast.write(b"\0" * 65536)
             assert await await_for(lambda: rec.status.state is RecorderState.SUSPENDED, 20)
-            ticks = len(rig.reports)
-            await asyncio.sleep(1.0)
+            ticks, t_pause = len(rig.reports), time.monotonic()
+            assert await await_for(lambda: len(rig.reports) >= ticks + 10, 20)  # the loop goes on: 20 Hz in sim.yaml
+            # The pause lasts at least a second (the gap's length is checked below): a lower bound
+            # that load can only lengthen.
+            await asyncio.sleep(max(0.0, 1.0 - (time.monotonic() - t_pause)))
             paused = rig.app.diagnostics()["recorder"]
-            assert len(rig.reports) >= ticks + 10  # the loop goes on: 20 Hz in sim.yaml
             assert paused["state"] == "suspended" and paused["last_gap"]["end_unix"] is None
             assert rec.health["state"] == "suspended" and rec.health["paused_since"] is not None
             ballast.close()

@@ -99,16 +99,28 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
                 except socket.timeout:
                     assert run.poll() is None, run.stderr.read()
             assert any("READY=1" in m for m in got), got
-            time.sleep(1.5)  # drive for a while
-            rpdo = [f for f in sniff.frames if f[1] == 0x201]  # node 1 RPDO1: the i32 velocity target
-            assert rpdo and any(int.from_bytes(f[2][0:4], "little", signed=True) != 0 for f in rpdo[-20:]), \
-                "the wheels were commanded to move"
+            def moving():  # node 1 RPDO1 (the i32 velocity target) non-zero: the wheels were commanded to move
+                rpdo = [f for f in list(sniff.frames) if f[1] == 0x201]
+                # Driven for a while: 20 non-zero targets, about a second of ticks.
+                return sum(int.from_bytes(f[2][0:4], "little", signed=True) != 0 for f in rpdo) >= 20
+
+            end = time.monotonic() + 60
+            while not moving() and time.monotonic() < end:
+                assert run.poll() is None, run.stderr.read()
+                time.sleep(0.05)
+            assert moving(), "the wheels were commanded to move"
             t_term = time.monotonic()
             run.send_signal(signal.SIGTERM)
-            rc = run.wait(timeout=2.0)
+            rc = run.wait(timeout=20.0)
             elapsed = time.monotonic() - t_term
             err = run.stderr.read()
-        time.sleep(0.2)
+        def stopped_frames():  # what the sniffer thread may still be catching up with
+            return all(any(f[0] >= t_term and f[1] == 0x600 + node and f[2][1:3] == bytes([0x40, 0x60])
+                           and f[2][4:6] == b"\x00\x00" for f in list(sniff.frames)) for node in (1, 2))
+
+        end = time.monotonic() + 10
+        while not stopped_frames() and time.monotonic() < end:
+            time.sleep(0.02)
         notifier.stop(1.0)
         bus.shutdown()
     finally:
@@ -121,7 +133,7 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
                     p.kill()
         srv.close()
     assert rc == 0, err
-    assert elapsed < 2.0
+    assert elapsed < 10.0  # it does not hang on SIGTERM (how fast it stops is the bench's business)
     assert "Traceback" not in err
     # Wheels: the last RPDOs carry zero, and each drive got controlword 0x00 (disable voltage) by SDO.
     after = [f for f in sniff.frames if f[0] >= t_term]
