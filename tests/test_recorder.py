@@ -431,7 +431,7 @@ def test_low_disk_space_pauses_finishes_the_file_and_resumes_in_a_new_file_with_
     assert [c.topic for _, c, _ in items] == ["/pose", "/tf"]
     assert rec.record_pose(Pose2D(9, 9, 0), clock()) is False  # lost in the gap: two messages
     clock.advance(3.0)
-    time.sleep(0.3)
+    time.sleep(0.3)  # a negative check: the retry at +5 s is not due, the state stays (load only weakens it)
     assert rec.status.state is RecorderState.SUSPENDED  # the retry found the disk still full
     free[0] = 10**9
     clock.advance(5.0)

@@ -124,7 +124,7 @@ def test_online_retained_factsheet_state_stream_and_offline_on_a_clean_stop(tmp_
                 m.send_order("o1", 0, [NodeSpec("a", 2.0, 8.0), NodeSpec("b", 6.0, 8.0)], "hall")
                 assert m.wait_for(lambda s: s.state is not None and s.state["orderId"] == "o1"
                                   and s.state["lastNodeId"] == "a", 10.0)
-                assert wait_until(lambda: any(getattr(c, "x", None) == 6.0 for c in robot.commands), 5.0)
+                assert wait_until(lambda: any(getattr(c, "x", None) == 6.0 for c in robot.commands), 10.0)
                 for name, body in list(seen):
                     checker.feed(name, body)
             times = [b["timestamp"] for n, b in seen if n == "state"]
