@@ -211,7 +211,9 @@ def test_cia402_rpdo_bytes_signs_and_feedback():
             assert fb.left_rad_s == pytest.approx(100 * RPM, rel=0.02)
             assert fb.right_rad_s == pytest.approx(100 * RPM, rel=0.02)
             assert fb.left_pos_rad > 0.3 and fb.right_pos_rad > 0.3  # both roll forward
-            assert fb.left_pos_rad == pytest.approx(fb.right_pos_rad, rel=0.05)
+            # Same speed on both sides: the angles differ only by when each node's position TPDO
+            # (every 20 ms) was last taken, at most about two periods of travel.
+            assert abs(fb.left_pos_rad - fb.right_pos_rad) <= 100 * RPM * 0.05
             assert fb.state == "enabled" and fb.fault is None and fb.stamp > 0
             assert rig.mock.rpm(1) == pytest.approx(100, rel=0.02) and rig.mock.rpm(2) == pytest.approx(-100, rel=0.02)
             # The TPDOs the mock sent: statusword + velocity (6 bytes) and position (4 bytes).
