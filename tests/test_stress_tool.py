@@ -29,13 +29,14 @@ def _suite(d: Path) -> Path:
 def test_runs_report_pass_fail_ids_and_durations(tmp_path: Path, monkeypatch, capsys):
     _suite(tmp_path)
     out = tmp_path / "summary.json"
-    rc = stress.main(["--runs", "2", "--busy", "1", "--busy-seconds", "60", "--cwd", str(tmp_path),
+    # No busy loop here (test_busy_loops_... covers them): the suite this runs in is not slowed.
+    rc = stress.main(["--runs", "2", "--busy", "0", "--cwd", str(tmp_path),
                       "--pytest-args", "test_sample.py -p no:randomly", "--out", str(out)])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "run 1: PASS" in text and "run 2: PASS" in text and "2 of 2 runs passed with 1 busy loops" in text
+    assert "run 1: PASS" in text and "run 2: PASS" in text and "2 of 2 runs passed with 0 busy loops" in text
     summary = json.loads(out.read_text())
-    assert summary["runs"] == 2 and summary["passed"] == 2 and summary["busy"] == 1
+    assert summary["runs"] == 2 and summary["passed"] == 2 and summary["busy"] == 0
     assert summary["per_run"][0]["counts"] == {"passed": 3}
     ids = {s["id"] for s in summary["slowest"]}
     assert ids == {"test_sample.py::test_passes", "test_sample.py::test_fails_when_asked",
