@@ -29,26 +29,29 @@ def _suite(d: Path) -> Path:
 def test_runs_report_pass_fail_ids_and_durations(tmp_path: Path, monkeypatch, capsys):
     _suite(tmp_path)
     out = tmp_path / "summary.json"
+    monkeypatch.setenv("STRESS_SAMPLE_FAIL", "1")
     # No busy loop here (test_busy_loops_... covers them): the suite this runs in is not slowed.
     rc = stress.main(["--runs", "2", "--busy", "0", "--cwd", str(tmp_path),
                       "--pytest-args", "test_sample.py -p no:randomly", "--out", str(out)])
-    assert rc == 0
+    assert rc == 1
     text = capsys.readouterr().out
-    assert "run 1: PASS" in text and "run 2: PASS" in text and "2 of 2 runs passed with 0 busy loops" in text
+    assert "run 1: FAIL" in text and "run 2: FAIL" in text and "0 of 2 runs passed with 0 busy loops" in text
+    assert "  failed: test_sample.py::test_fails_when_asked" in text
     summary = json.loads(out.read_text())
-    assert summary["runs"] == 2 and summary["passed"] == 2 and summary["busy"] == 0
-    assert summary["per_run"][0]["counts"] == {"passed": 3}
+    assert summary["runs"] == 2 and summary["passed"] == 0 and summary["busy"] == 0
+    assert summary["failures"] == {"test_sample.py::test_fails_when_asked": 2}
+    assert summary["per_run"][0]["counts"] == {"passed": 2, "failed": 1}
+    assert summary["per_run"][1]["failed"] == ["test_sample.py::test_fails_when_asked"]
     ids = {s["id"] for s in summary["slowest"]}
     assert ids == {"test_sample.py::test_passes", "test_sample.py::test_fails_when_asked",
                    "test_sample.py::TestGroup::test_in_a_class"}
 
-    monkeypatch.setenv("STRESS_SAMPLE_FAIL", "1")
+    monkeypatch.delenv("STRESS_SAMPLE_FAIL")
     rc = stress.main(["--runs", "1", "--busy", "0", "--cwd", str(tmp_path), "--json",
                       "--pytest-args", "test_sample.py -p no:randomly"])
-    assert rc == 1
+    assert rc == 0
     summary = json.loads(capsys.readouterr().out)
-    assert summary["failed"] == 1 and summary["failures"] == {"test_sample.py::test_fails_when_asked": 1}
-    assert summary["per_run"][0]["failed"] == ["test_sample.py::test_fails_when_asked"]
+    assert summary["passed"] == 1 and summary["failures"] == {} and summary["per_run"][0]["ok"] is True
 
 
 def test_a_run_over_its_timeout_fails_and_names_the_timeout(tmp_path: Path, capsys):
