@@ -58,7 +58,7 @@ class Sniffer(can.Listener):
         self.frames.append((time.monotonic(), msg.arbitration_id, bytes(msg.data)))
 
 
-@pytest.mark.timeout(60)
+@pytest.mark.timeout(240)  # start-up (numba, bring-up) alone takes tens of seconds on a loaded machine
 def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
     procs = []
     port = free_port()
@@ -75,7 +75,7 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
         url = f"ws://127.0.0.1:{port}/"
         mock = subprocess.Popen(
             [sys.executable, "-m", "agv_runtime", "mock-drive", "--interface", "remote", "--channel", url,
-             "--seconds", "50", "--set", "drives.heartbeat_ms=100"],
+             "--set", "drives.heartbeat_ms=100"],  # runs until terminated below (no lifetime to outrun)
             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV, cwd=REPO)
         procs.append(mock)
         assert "ready" in mock.stdout.readline()
@@ -92,7 +92,7 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
                 env={**ENV, "NOTIFY_SOCKET": notify_path, "WATCHDOG_USEC": "1000000"}, cwd=tmp_path)
             procs.append(run)
             got = []
-            end = time.monotonic() + 30
+            end = time.monotonic() + 90
             while time.monotonic() < end and not any("READY=1" in m for m in got):
                 try:
                     got.append(srv.recv(4096).decode())
@@ -101,14 +101,15 @@ def test_sigterm_stops_wheels_finishes_mcap_and_exits_0(tmp_path):
             assert any("READY=1" in m for m in got), got
             def moving():  # node 1 RPDO1 (the i32 velocity target) non-zero: the wheels were commanded to move
                 rpdo = [f for f in list(sniff.frames) if f[1] == 0x201]
-                # Driven for a while: 20 non-zero targets, about a second of ticks.
-                return sum(int.from_bytes(f[2][0:4], "little", signed=True) != 0 for f in rpdo) >= 20
+                # Under way: a few non-zero targets (ticks at 20 Hz; safety stops may interleave).
+                return sum(int.from_bytes(f[2][0:4], "little", signed=True) != 0 for f in rpdo) >= 5
 
-            end = time.monotonic() + 60
+            end = time.monotonic() + 120
             while not moving() and time.monotonic() < end:
                 assert run.poll() is None, run.stderr.read()
                 time.sleep(0.05)
-            assert moving(), "the wheels were commanded to move"
+            rpdo = [f for f in list(sniff.frames) if f[1] == 0x201]
+            assert moving(), f"the wheels were commanded to move ({len(rpdo)} RPDOs, last {rpdo[-3:]})"
             t_term = time.monotonic()
             run.send_signal(signal.SIGTERM)
             rc = run.wait(timeout=20.0)

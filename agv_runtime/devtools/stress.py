@@ -132,6 +132,10 @@ def run_once(index: int, pytest_args: list[str], workdir: Path, timeout: Optiona
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
             rc = -1
+        except BaseException:  # Ctrl-C: the run and what it started go too
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+            raise
     seconds = time.monotonic() - t0
     tests = parse_junit(report) if report.exists() else []
     counts: dict[str, int] = {}
