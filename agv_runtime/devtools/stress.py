@@ -30,7 +30,9 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 # Spins until its own deadline: bounded even when the parent dies without cleaning up.
-_BUSY = "import time\nend = time.monotonic() + float({seconds})\nwhile time.monotonic() < end:\n    pass\n"
+# It also ends when its parent goes (the parent id changes).
+_BUSY = ("import os, time\nparent = os.getppid()\nend = time.monotonic() + float({seconds})\n"
+         "while time.monotonic() < end and os.getppid() == parent:\n    pass\n")
 
 
 @dataclass
@@ -214,6 +216,11 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = parse_args(argv)
     busy_seconds = args.busy_seconds if args.busy_seconds is not None else args.runs * args.run_timeout
     runs: list[RunResult] = []
+
+    def on_term(signum, frame):  # as Ctrl-C: the run, then the busy loops, are stopped
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, on_term)
     procs = start_busy(args.busy, busy_seconds)
     try:
         with tempfile.TemporaryDirectory(prefix="agv-stress-") as tmp:
@@ -228,6 +235,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print("interrupted", file=sys.stderr)
     finally:
         stop_busy(procs)
+        signal.signal(signal.SIGTERM, previous)
     result = summary(runs, args.busy, args.pytest_list)
     if args.out:
         Path(args.out).write_text(json.dumps(result, indent=2) + "\n")
