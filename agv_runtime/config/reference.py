@@ -22,7 +22,7 @@ from typing import Any, Literal, get_args, get_origin
 REGENERATE = "agv config reference --update README.md"
 
 # (key prefix, heading) in README order.
-GROUPS: tuple[tuple[str, str], ...] = (
+GROUPS: tuple[tuple[str, str | None], ...] = (
     ("robot", "`robot.*` (the vehicle: size and motion limits)"),
     ("planner", "`planner.*` (which planner)"),
     ("planner.global", "`planner.global.*` (safe A*, key points)"),
@@ -79,7 +79,7 @@ def keys(cls: type | None = None, prefix: str = "") -> Iterator[KeyDoc]:
         key = f"{prefix}.{name}" if prefix else name
         tp = hints[f.name]
         if dataclasses.is_dataclass(tp):
-            yield from keys(tp, key)
+            yield from keys(typing.cast(type, tp), key)
             continue
         yield KeyDoc(key, getattr(defaults, f.name), valid_text(tp, f.metadata), str(f.metadata.get("doc", "")))
 
@@ -103,11 +103,11 @@ def valid_text(tp: Any, meta: typing.Mapping[str, Any]) -> str:
     if tp is str:
         return "text"
     if origin in (list, tuple):
-        args = get_args(tp)
-        if origin is tuple and args and args[-1] is not Ellipsis:
-            return f"{len(args)} {_plural(args[0], meta)}"
+        targs = get_args(tp)
+        if origin is tuple and targs and targs[-1] is not Ellipsis:
+            return f"{len(targs)} {_plural(targs[0], meta)}"
         n = meta.get("length")
-        item = args[0] if args else Any
+        item = targs[0] if targs else Any
         return f"list of {n} {_plural(item, meta)}" if n else f"list of {_plural(item, meta)}"
     if tp is Any:
         return "any YAML value"

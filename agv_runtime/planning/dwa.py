@@ -41,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from agv_runtime.config import Config
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 LETHAL = 254.0
@@ -109,7 +110,7 @@ class DwaPlanner:
         self.inscribed = self.radius + params.footprint_padding
 
     @classmethod
-    def from_config(cls, cfg, params: DwaParams = DwaParams()) -> DwaPlanner:
+    def from_config(cls, cfg: Config, params: DwaParams = DwaParams()) -> DwaPlanner:
         r = cfg.robot
         return cls(r.radius, r.v_max, r.omega_max, r.acc_max, r.alpha_max, cfg.control.period, params)
 
@@ -243,7 +244,7 @@ class DwaPlanner:
 
 
 @njit(cache=True, nogil=True)
-def _arc_clearance(x, y, pts, lethal):  # pragma: no cover - compiled
+def _arc_clearance(x: np.ndarray, y: np.ndarray, pts: np.ndarray, lethal: float) -> np.ndarray:  # pragma: no cover - compiled
     """(S,) smallest distance from the start (0, 0) or any point of arc s to the points (N, 2);
     an arc stops being scanned at its first point within ``lethal`` (it is inadmissible anyway)."""
     n_s, n_k = x.shape
@@ -308,7 +309,7 @@ def _bilinear(dist_map: np.ndarray, px: np.ndarray, py: np.ndarray, res: float, 
 
 
 @njit(cache=True, nogil=True)
-def _blocked_cells(pts, n, res, hw, radius):  # pragma: no cover - compiled
+def _blocked_cells(pts: np.ndarray, n: int, res: float, hw: float, radius: float) -> np.ndarray:  # pragma: no cover - compiled
     """bool (n, n) [iy, ix]: cells whose centre lies within ``radius`` of a point (the robot's
     centre cannot be there), the obstacles of the distance maps."""
     out = np.zeros((n, n), dtype=np.bool_)
@@ -328,7 +329,7 @@ def _blocked_cells(pts, n, res, hw, radius):  # pragma: no cover - compiled
 
 
 @njit(cache=True, nogil=True)
-def _wavefront(blocked, seeds):  # pragma: no cover - compiled
+def _wavefront(blocked: np.ndarray, seeds: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
     """base_local_planner's MapGrid wavefront, 8-connected (steps 1 and sqrt 2 cells): distance
     (cells) from the seed cells (linear indices, -1 ignored) through unblocked cells; a seed on a
     blocked cell still spreads into its free neighbours. Unreached cells: inf. ROS spreads

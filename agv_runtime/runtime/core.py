@@ -235,7 +235,8 @@ class PeriodPlanner(Protocol):
     goal's plan); :meth:`step` runs once per tick and may ask for a replan in its diagnostics.
     ``memory``: the obstacle memory it keeps (None when it keeps none)."""
 
-    memory: Optional[ObstacleMemory]
+    @property
+    def memory(self) -> Optional[ObstacleMemory]: ...
 
     def install_plan(self, plan: GlobalPlan, is_replan: Optional[bool] = None) -> int: ...
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 
@@ -280,20 +281,20 @@ class DwaFollower(_PlanFollower):
         p = self.dwa.params
         self.oscillation = OscillationGuard(p.min_vel_trans, p.oscillation_reset_dist, p.oscillation_reset_angle)
         self.mb = move_base
-        self.memory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
-        self.measured_source = None
+        self.memory: ObstacleMemory = ObstacleMemory(grid, cfg.planner.memory, cfg.planner.global_.unknown_is_obstacle)
+        self.measured_source: Optional[Callable[[], VelocityCommand]] = None
         # The protective fields the supervisor will apply (None when safety.fields is off).
         self.fields = FieldSet.from_config(cfg) if cfg.safety.fields.enabled else None
         self.progress = 0
         self._pending_is_goal = True
-        self._memory_stamp = None
+        self._memory_stamp: Optional[float] = None
         self._reset_goal_state()
 
     def _reset_goal_state(self) -> None:
-        self._last_valid = None  # time of the last admissible trajectory
-        self._osc_pose = None  # (x, y, t) where the robot last was oscillation_distance away
+        self._last_valid: Optional[float] = None  # time of the last admissible trajectory
+        self._osc_pose: Optional[tuple[float, float, float]] = None  # (x, y, t) where the robot last was oscillation_distance away
         self._recoveries = 0
-        self._rotating = None  # [turned so far (rad), last heading] while rotate_recovery runs
+        self._rotating: Optional[list[float]] = None  # [turned so far (rad), last heading] while rotate_recovery runs
         self._recovery_reason = ""
         self._failed = ""
         self._replan_t = -math.inf

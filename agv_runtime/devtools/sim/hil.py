@@ -347,7 +347,7 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
         zport = free_port()
         cfg = hil_config(base_cfg, scn, lidar_port=mock_lidar.port, can_interface=iface, can_channel=channel,
                          zenoh_port=zport, out_dir=out_dir, vda5050=vda5050)
-        ticks: dict[str, Optional[float]] = {"first": None, "last": None}
+        ticks: dict[str, Any] = {"first": None, "last": None}  # times (s), "rejected": why
         stop = asyncio.Event()
         if vda5050 is not None and threading.current_thread() is threading.main_thread():
             import signal

@@ -36,7 +36,7 @@ def plot_run(
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from matplotlib.patches import Circle, Polygon
+    from matplotlib.patches import Circle, Patch, Polygon
 
     x0, x1, y0, y1 = grid.extent
     aspect = (y1 - y0) / max(x1 - x0, 1e-9)
@@ -47,7 +47,7 @@ def plot_run(
               interpolation="nearest")
     if world is not None:
         unknown = "unknown obstacle (not on the map)"
-        shapes = [Polygon(b.corners(), closed=True) for b in world.boxes]
+        shapes: list[Patch] = [Polygon(b.corners(), closed=True) for b in world.boxes]
         shapes += [Circle(c.center, c.radius) for c in world.circles]
         for n, patch in enumerate(shapes):
             patch.set(color="tab:red", alpha=0.8, label=unknown if n == 0 else None)
