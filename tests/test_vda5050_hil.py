@@ -33,6 +33,9 @@ NODES = [NodeSpec("n0", 2.0, 7.8), NodeSpec("n1", 2.0, 10.0), NodeSpec("n2", 2.0
 PHASE = 150.0  # s: generous deadline per phase (the machine is shared and noisy)
 
 
+# A real-time HIL drive of ~100 s on a quiet machine: the per-phase deadlines (PHASE) govern, not
+# the suite's 120 s default, which a loaded machine overruns.
+@pytest.mark.timeout(900)
 def test_a_master_drives_the_hil_robot_and_a_killed_robot_leaves_connectionbroken(tmp_path):
     schemas = require_schemas()
     broker = Broker(tmp_path / "broker").start()
