@@ -40,4 +40,6 @@ def test_two_minute_soak_samples_the_service_every_10_s(tmp_path):
                                        "fds_no_growth", "cpu_le_10pct"}
     assert out["summary"]["rss_mb"]["slope_mb_per_h_after_first_rotation"] is not None
     assert out["summary"]["log_rate"]["mb_per_hour"] > 0
-    assert len(list((tmp_path / "logs").glob("*.mcap"))) == files[-1]
+    # The folder holds what the last sample counted, plus at most the file a rotation after it
+    # (or at shutdown) started: the sample grid and the rotation grid are not in phase.
+    assert files[-1] <= len(list((tmp_path / "logs").glob("*.mcap"))) <= files[-1] + 1
