@@ -178,3 +178,27 @@ def test_a_walker_going_away_lets_the_robot_cross_behind_them():
     for people, ok in ((away, 1), (towards, 0)):
         inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, np.zeros((0, 2)), people, straight_path(), 2.5, go)
         assert sel.evaluate(inp, go).admissible == ok
+
+
+def test_a_wall_past_a_turn_does_not_slow_the_robot_long_before_it():
+    # The path turns left at x = 1.2 m; a wall crosses x = 1.6 m. Driving on at speed for the
+    # whole horizon would run into the wall, but the robot commits only to the stretch it needs
+    # to stop: it is no slower than without the wall, and turns later.
+    turn = np.stack([np.full(61, 1.2), np.linspace(0.0, 3.0, 61)], axis=1)
+    path = np.concatenate([straight_path(0.0, 1.2), turn[1:]])
+    pts = np.stack([np.full(301, 1.6), np.linspace(-1.5, 1.5, 301)], axis=1)
+    choices = [selector().select(MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, p, np.zeros((0, 5)), path, 1.5,
+                                              VelocityCommand(0.5, 0.0))) for p in (pts, np.zeros((0, 2)))]
+    with_wall, without = choices
+    assert with_wall.kind != "escape" and with_wall.command.v >= without.command.v - 1e-9, (with_wall, without)
+
+
+def test_a_doorway_with_margin_is_driven_at_a_speed_set_by_the_clearance():
+    # A 0.66 m doorway (8 cm each side of the disk), 1 m long: driven at >= 0.4 m/s, not crept.
+    pts = np.concatenate([wall(0.6, 1.6, R + 0.08), wall(0.6, 1.6, -(R + 0.08))])
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.4, 0.0, pts, np.zeros((0, 5)), straight_path(), 1.5,
+                       VelocityCommand(0.5, 0.0))
+    ch = selector().select(inp)
+    mc = CFG.planner.motion
+    assert ch.command.v >= 0.4 and abs(ch.command.omega) < 0.2, ch
+    assert mc.margin_min + mc.margin_per_speed * ch.command.v <= 0.08 + 1e-9

@@ -74,3 +74,41 @@ def test_robust_runs_are_deterministic():
     b = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], cfg(), grid, settings(), 60.0)
     assert a.summary.reached and np.array_equal(a.commands, b.commands)
     assert [r for r, _ in a.plans] == [r for r, _ in b.plans]
+
+
+def _line(points, step=0.05):
+    """A polyline through ``points`` sampled every ``step`` m, (N, 2)."""
+    out = [np.asarray(points[0], dtype=float)[None, :]]
+    for a, b in zip(points[:-1], points[1:]):
+        a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+        n = max(1, int(round(np.hypot(*(b - a)) / step)))
+        out.append(a + (b - a) * (np.arange(1, n + 1) / n)[:, None])
+    return np.concatenate(out)
+
+
+def test_a_periodic_replan_keeps_a_clear_route_unless_the_new_one_is_clearly_shorter():
+    from agv_runtime.planning.obstacle_memory import ObstacleMemory
+    from agv_runtime.planning.robust import RobustLayer
+    from agv_runtime.types import Scan
+
+    occ = np.zeros((int(6 / RES), int(10 / RES)), dtype=np.int8)
+    grid = GridMap(occ, RES, 0.0, 0.0, name="hall")
+    c = cfg()
+    memory = ObstacleMemory(grid, c.planner.memory)
+    layer = RobustLayer(grid, c, memory)
+    pose = Pose2D(1.0, 3.0, 0.0)
+    current = _line([(1.0, 3.0), (9.0, 3.0)])  # 8 m
+    layer.new_plan(current, new_goal=True, t=0.0)
+    other_gap = _line([(1.0, 3.0), (5.0, 3.6), (9.0, 3.0)])  # 8.1 m, through another gap
+    much_shorter = _line([(1.0, 3.0), (7.5, 3.0)])  # 6.5 m < (1 - 0.15) x 8 m
+    assert layer.keeps_route(other_gap, "memory", pose, 1.0)
+    assert not layer.keeps_route(much_shorter, "memory", pose, 1.0)
+    # A blocked path or a recovery always takes the new plan.
+    assert not layer.keeps_route(other_gap, "blocked", pose, 1.0)
+    assert not layer.keeps_route(other_gap, "recovery", pose, 1.0)
+    # An obstacle on the current route: the new route is taken, however long.
+    scan = Scan(0.0, 0.0, 0.01, np.array([4.0]), np.array([True]))
+    for _ in range(4):
+        memory.update(scan, pose)
+    assert memory.occupied_count > 0
+    assert not layer.keeps_route(other_gap, "memory", pose, 2.0)

@@ -319,7 +319,7 @@ class HybridPlanner:
 
         ``perception``: the moving people and their beams (robust profile; None = nobody)."""
         check_scan(scan)
-        self._take_pending(t)
+        self._take_pending(t, pose)
         if not self.robust:
             self._remember(scan, pose, t)
         elif self.memory is not None and scan.stamp != self._memory_stamp:
@@ -392,7 +392,11 @@ class HybridPlanner:
         robust = self._robust
         assert robust is not None  # called only with the robust profile
         mc = self.cfg.planner.motion
-        carrot = min(max(view.r_win, mc.carrot_min), mc.carrot_max)
+        # The carrot is never nearer than a rollout at v_max reaches: the carrot term scores the
+        # rollout's end against it, so a nearer carrot would make v = carrot / horizon the best
+        # speed on an open, straight path (0.27 m/s with the 0.8 m minimum).
+        reach = self.cfg.robot.v_max * mc.horizon if mc.carrot_reach else 0.0
+        carrot = min(max(view.r_win, mc.carrot_min, reach), mc.carrot_max)
         out = robust.step(scan, pose, t, dec.command, self._previous, carrot, dist_goal, perception)
         ch = dec.choice
         extra: dict[str, Any] = dict(
@@ -459,7 +463,7 @@ class HybridPlanner:
         self._previous = cmd
         return StepResult(cmd, diag)
 
-    def _take_pending(self, t: float) -> None:
+    def _take_pending(self, t: float, pose: Optional[Pose2D] = None) -> None:
         plan, plan_id = self._pending_plan, self._pending_id
         self._pending_plan = None
         cancel = self._cancel
@@ -478,6 +482,9 @@ class HybridPlanner:
         # caller's word (install_plan(plan) alone), a plan that answers a pending request is a replan.
         replan = self._replan_pending if self._pending_is_replan is None else self._pending_is_replan
         keep = old is not None and replan and not old.reached
+        if keep and self._robust is not None and self._robust.keeps_route(path, self._replan_reason, pose, t):
+            self._replan_pending = False  # the current route stays (see RobustLayer.keeps_route)
+            return
         r_win = old.r_win if old is not None and keep else self.local_cfg.r_win_init
         self._track = _Tracking(plan=plan, plan_id=plan_id, path_xy=path, key_points_xy=kp,
                                 key_point_indices=kpi, index=1 if kp.shape[0] > 1 else 0, r_win=r_win)

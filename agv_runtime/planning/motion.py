@@ -510,7 +510,10 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
             head = abs((bearing - eth + math.pi) % (2.0 * math.pi) - math.pi) / math.pi
         d_path = min((path_sum / path_cnt) / 0.5, 2.0) if path_cnt > 0 else 0.0
         soft = m0 + (soft_max - m0) * min(max(u1 / v_max, 0.0), 1.0)
-        clear_pen = max(soft - clear[a], 0.0) / soft_max
+        # Clearance over the stretch the motion commits to (reaction, braking, NEAR_EXTRA): over
+        # the whole horizon, a fast arc runs into the wall where the path turns and is scored
+        # as if it would keep going, so the robot slows far from any narrow place.
+        clear_pen = max(soft - clear_near[a], 0.0) / soft_max
         # Speed: the goal is no place to hurry; backwards is never "fast".
         if final:
             speed = 0.0

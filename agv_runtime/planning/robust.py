@@ -199,6 +199,14 @@ class RobustLayer:
         self._blocked_key: tuple[int, ...] = ()
         self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
         self._lane_since = -math.inf
+        # Where the last replan was asked from, and where the installed plan was: the memory
+        # cells near that spot were left out of the plan (KEEP_CLEAR), so they are left out of
+        # the path's block check too (else a plan is "blocked" by what it was told to ignore,
+        # and the next replan flips back to the other route).
+        self._request_xy: Optional[tuple[float, float]] = None
+        self._plan_clear_xy: Optional[tuple[float, float]] = None
+        self._held: list[tuple[np.ndarray, float]] = []  # cells that blocked a path, held until
+        self._now = 0.0
 
     # ------------------------------------------------------------------ plan hand-over
     def new_plan(self, path_xy: np.ndarray, new_goal: bool, t: float) -> None:
@@ -208,14 +216,38 @@ class RobustLayer:
         self._cum = np.concatenate([[0.0], np.cumsum(seg)])
         self._path_index = 0
         remaining = float(self._cum[-1])
+        self._plan_clear_xy = None if new_goal else self._request_xy
         if new_goal:
             self.recovery.reset(t, remaining)
             self._blocked.clear()
+            self._held.clear()
             self._trail.clear()
             self._failed = ""
         else:
             self.recovery.new_plan(remaining)
         self._planned_count = self.memory.occupied_count if self.memory is not None else 0
+
+    def keeps_route(self, path_xy: np.ndarray, reason: str, pose: Optional[Pose2D], t: float) -> bool:
+        """Whether a replan's new path is dropped and the current route kept (hysteresis): only
+        for a periodic replan (reason "memory"; a blocked path or a recovery always takes the new
+        one), when the current path ahead is still clear of the memory and the new path is not
+        shorter by ``recovery.route_hysteresis`` of what is left to drive. Without it, cells
+        that come and go at the edge of what the LiDAR sees flip the route between two gaps."""
+        frac = self.rcfg.route_hysteresis
+        if reason != "memory" or frac <= 0.0 or self._path.shape[0] < 2 or self.memory is None or pose is None:
+            return False
+        new = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
+        new_len = float(np.hypot(*np.diff(new, axis=0).T).sum()) if new.shape[0] > 1 else 0.0
+        self._now = t
+        left = self._advance(pose)
+        if new_len < (1.0 - frac) * left:
+            return False
+        self._blocked_key = ()  # check the current path afresh against the memory as it is
+        if self.path_blocked(pose):
+            return False
+        self._planned_count = self.memory.occupied_count  # the memory as it is now was considered
+        self._last_request_t = t
+        return True
 
     def replan_failed(self, t: float) -> None:
         """The shell could not plan around what the robot saw (no path): keep the current plan,
@@ -227,6 +259,7 @@ class RobustLayer:
     def step(self, scan: Scan, pose: Pose2D, t: float, nominal: VelocityCommand, previous: VelocityCommand,
              carrot_distance: float, dist_goal: float, perception: Perception) -> RobustOutcome:
         cfg = self.cfg
+        self._now = t
         self._record_trail(pose)
         remaining = self._advance(pose)
         people = people_rows(perception.people)
@@ -336,6 +369,12 @@ class RobustLayer:
         if ahead.shape[0] == 0:
             return False
         pts = self.memory.points_near(pose.x, pose.y, PATH_CHECK_AHEAD + self.radius)
+        held = self._held_points(self._now)
+        if held.shape[0]:
+            pts = np.concatenate([pts, held], axis=0)
+        if self._plan_clear_xy is not None and pts.shape[0]:
+            cx, cy = self._plan_clear_xy
+            pts = pts[np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) > self.radius + KEEP_CLEAR]
         if pts.shape[0] == 0:
             return False
         # Remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its own
@@ -345,15 +384,35 @@ class RobustLayer:
         if ahead.shape[0] == 0:
             return False
         d, _ = cKDTree(pts).query(ahead, distance_upper_bound=self.radius)
-        return bool(np.isfinite(d).any())
+        if not np.isfinite(d).any():
+            return False
+        hold = self.rcfg.blocked_hold_time
+        if hold > 0.0:
+            # What blocked this path is held for the replans to come: a cell the memory drops soon
+            # after (cleared by a beam past its edge, or by a false track on it) must not send the
+            # robot straight back into the passage it just turned away from.
+            db, _ = cKDTree(ahead).query(pts, distance_upper_bound=self.radius)
+            self._held.append((pts[np.isfinite(db)].copy(), self._now + hold))
+        return True
+
+    def _held_points(self, t: float) -> np.ndarray:
+        """(M, 2) cells that blocked a path within the last ``recovery.blocked_hold_time`` s."""
+        self._held = [h for h in self._held if h[1] > t]
+        if not self._held:
+            return _EMPTY
+        return np.concatenate([h[0] for h in self._held], axis=0)
 
     def replan_obstacles(self, pose: Pose2D, t: float) -> np.ndarray:
         """(M, 2) map-frame points to stamp into the map for a replan: the remembered obstacles
         (except those at the robot's own spot) and the passages marked blocked."""
         self._blocked = [b for b in self._blocked if b[3] > t]
+        self._request_xy = (float(pose.x), float(pose.y))
         parts = []
         if self.memory is not None:
             pts = self.memory.occupied_xy()
+            held = self._held_points(t)
+            if held.shape[0]:
+                pts = np.concatenate([pts, held], axis=0)
             if pts.shape[0]:
                 keep = np.hypot(pts[:, 0] - pose.x, pts[:, 1] - pose.y) > self.radius + KEEP_CLEAR
                 parts.append(pts[keep])

@@ -71,7 +71,7 @@ class MotionConfig:
         0.02, ge=0.0, doc="clearance (m) beyond robot.radius below which the robot only creeps (0.05 m/s)"
     )
     margin_per_speed: float = spec(
-        0.2, ge=0.0, doc="the clearance needed grows by this (s) times the speed (m/s): v <= (c - margin_min) / this"
+        0.1, ge=0.0, doc="the clearance needed grows by this (s) times the speed (m/s): v <= (c - margin_min) / this"
     )
     reaction_time: float = spec(0.15, ge=0.0, doc="the robot keeps going this long (s) before it brakes")
     stop_margin: float = spec(
@@ -91,6 +91,10 @@ class MotionConfig:
     )
     carrot_min: float = spec(0.8, gt=0.0, doc="the carrot on the path is at least this far ahead (m)")
     carrot_max: float = spec(2.5, gt=0.0, doc="and at most this far (m); in between: the adaptive window r_win")
+    carrot_reach: bool = spec(
+        True, doc="the carrot is also at least as far as a rollout at robot.v_max goes (v_max x horizon, m), so a "
+        "near carrot does not make a slow motion the best one on an open path"
+    )
     w_carrot: float = spec(1.0, ge=0.0, doc="weight: distance of the rollout's end to the carrot")
     w_path: float = spec(0.6, ge=0.0, doc="weight: mean distance of the rollout to the path")
     w_heading: float = spec(0.3, ge=0.0, doc="weight: heading at the end against the bearing to the carrot")
@@ -136,6 +140,14 @@ class RecoveryConfig:
     )
     replan_period: float = spec(
         5.0, gt=0.0, doc="replan on the memory at most this often (s) when it changed (a blocked path: at once)"
+    )
+    route_hysteresis: float = spec(
+        0.15, ge=0.0, lt=1.0, doc="a periodic replan (the memory changed) replaces a route that is still clear only "
+        "when its path is shorter by this fraction of the path still to drive (0: always replace)"
+    )
+    blocked_hold_time: float = spec(
+        15.0, ge=0.0, doc="the remembered cells that blocked a path stay obstacles for the replans this long (s), "
+        "even if the memory clears them meanwhile (0: never held)"
     )
     block_radius: float = spec(0.4, gt=0.0, doc="radius (m) of the passage marked blocked ahead of a stalled robot")
     block_time: float = spec(40.0, gt=0.0, doc="a passage marked blocked stays so for this long (s)")
