@@ -202,3 +202,15 @@ def test_a_doorway_with_margin_is_driven_at_a_speed_set_by_the_clearance():
     mc = CFG.planner.motion
     assert ch.command.v >= 0.4 and abs(ch.command.omega) < 0.2, ch
     assert mc.margin_min + mc.margin_per_speed * ch.command.v <= 0.08 + 1e-9
+
+
+def test_the_goal_is_approached_at_the_braking_speed_not_crept():
+    # The path ends 1.2 m ahead (the carrot is its end): below the goal braking cap the fastest
+    # motion is the cheapest; the rollout past the goal does not count as leaving the path.
+    from agv_runtime.planning.velocity import goal_braking_speed
+
+    cap = goal_braking_speed(1.2, CFG.planner.local.goal_tolerance, CFG.robot.acc_max)
+    inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.5, 0.0, np.zeros((0, 2)), np.zeros((0, 5)), straight_path(0.0, 1.2),
+                       1.5, VelocityCommand(0.5, 0.0), v_cap=cap)
+    ch = selector().select(inp)
+    assert ch.command.v == pytest.approx(min(0.5, cap)) and abs(ch.command.omega) < 1e-9, ch

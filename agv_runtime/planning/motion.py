@@ -456,11 +456,16 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
             if not moving and w != 0.0:
                 _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
                 th = th + (turned if w > 0.0 else -turned)
+            passed = False
             if final:
                 dc = (x - carrot_x) ** 2 + (y - carrot_y) ** 2
                 if dc < best_c2:
                     best_c2 = dc
-            if (b + 1) % step == 0 and m > 0:
+                else:
+                    # Past the goal the robot will have stopped: the rest of the rollout is no
+                    # distance from a path that ends there.
+                    passed = dc > best_c2 + 1e-12
+            if (b + 1) % step == 0 and m > 0 and not passed:
                 bd = math.inf
                 for q in range(m):
                     dq = (x - path_x[q]) ** 2 + (y - path_y[q]) ** 2
@@ -514,10 +519,9 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
         # the whole horizon, a fast arc runs into the wall where the path turns and is scored
         # as if it would keep going, so the robot slows far from any narrow place.
         clear_pen = max(soft - clear_near[a], 0.0) / soft_max
-        # Speed: the goal is no place to hurry; backwards is never "fast".
-        if final:
-            speed = 0.0
-        elif reverse:
+        # Speed: backwards is never "fast". Near the goal too (the carrot is the path's end),
+        # faster is cheaper: the speeds are already capped by the goal braking profile (v_cap).
+        if reverse:
             speed = 1.0
         else:
             speed = 1.0 - min(u1, v_max) / v_max

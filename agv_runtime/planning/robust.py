@@ -230,8 +230,9 @@ class RobustLayer:
     def keeps_route(self, path_xy: np.ndarray, reason: str, pose: Optional[Pose2D], t: float) -> bool:
         """Whether a replan's new path is dropped and the current route kept (hysteresis): only
         for a periodic replan (reason "memory"; a blocked path or a recovery always takes the new
-        one), when the current path ahead is still clear of the memory and the new path is not
-        shorter by ``recovery.route_hysteresis`` of what is left to drive. Without it, cells
+        one), when the rest of the current path is still clear of what a replan stamps (a longer
+        new path may only mean the current one is blocked out of the block check's reach) and
+        the new path is not shorter by ``recovery.route_hysteresis`` of what is left to drive. Without it, cells
         that come and go at the edge of what the LiDAR sees flip the route between two gaps."""
         frac = self.rcfg.route_hysteresis
         if reason != "memory" or frac <= 0.0 or self._path.shape[0] < 2 or self.memory is None or pose is None:
@@ -240,10 +241,7 @@ class RobustLayer:
         new_len = float(np.hypot(*np.diff(new, axis=0).T).sum()) if new.shape[0] > 1 else 0.0
         self._now = t
         left = self._advance(pose)
-        if new_len < (1.0 - frac) * left:
-            return False
-        self._blocked_key = ()  # check the current path afresh against the memory as it is
-        if self.path_blocked(pose):
+        if new_len < (1.0 - frac) * left or not self._route_clear(pose, t):
             return False
         self._planned_count = self.memory.occupied_count  # the memory as it is now was considered
         self._last_request_t = t
@@ -402,11 +400,26 @@ class RobustLayer:
             return _EMPTY
         return np.concatenate([h[0] for h in self._held], axis=0)
 
+    def _route_clear(self, pose: Pose2D, t: float) -> bool:
+        """Whether the whole rest of the current path keeps robot.radius from everything a
+        replan would stamp (memory, held cells, passages marked blocked), beyond the robot's spot."""
+        rest = self._path[self._path_index:]
+        pts = self._stamped(pose, t)
+        far = np.hypot(rest[:, 0] - pose.x, rest[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR
+        rest = rest[far]
+        if rest.shape[0] == 0 or pts.shape[0] == 0:
+            return True
+        d, _ = cKDTree(pts).query(rest, distance_upper_bound=self.radius)
+        return not bool(np.isfinite(d).any())
+
     def replan_obstacles(self, pose: Pose2D, t: float) -> np.ndarray:
         """(M, 2) map-frame points to stamp into the map for a replan: the remembered obstacles
         (except those at the robot's own spot) and the passages marked blocked."""
-        self._blocked = [b for b in self._blocked if b[3] > t]
         self._request_xy = (float(pose.x), float(pose.y))
+        return self._stamped(pose, t)
+
+    def _stamped(self, pose: Pose2D, t: float) -> np.ndarray:
+        self._blocked = [b for b in self._blocked if b[3] > t]
         parts = []
         if self.memory is not None:
             pts = self.memory.occupied_xy()
