@@ -112,3 +112,26 @@ def test_a_periodic_replan_keeps_a_clear_route_unless_the_new_one_is_clearly_sho
         memory.update(scan, pose)
     assert memory.occupied_count > 0
     assert not layer.keeps_route(other_gap, "memory", pose, 2.0)
+
+
+def test_the_cells_that_blocked_a_path_are_held_for_the_replans_after_the_memory_drops_them():
+    from agv_runtime.planning.obstacle_memory import ObstacleMemory
+    from agv_runtime.planning.robust import RobustLayer
+    from agv_runtime.types import Scan
+
+    occ = np.zeros((int(6 / RES), int(10 / RES)), dtype=np.int8)
+    grid = GridMap(occ, RES, 0.0, 0.0, name="hall")
+    c = cfg("planner.recovery.blocked_hold_time=15")
+    memory = ObstacleMemory(grid, c.planner.memory)
+    layer = RobustLayer(grid, c, memory)
+    pose = Pose2D(1.0, 3.0, 0.0)
+    layer.new_plan(_line([(1.0, 3.0), (9.0, 3.0)]), new_goal=True, t=0.0)
+    scan = Scan(0.0, 0.0, 0.01, np.array([3.0]), np.array([True]))  # a return at (4, 3), on the path
+    for _ in range(4):
+        memory.update(scan, pose)
+    assert layer.path_blocked(pose, 1.0)
+    memory.clear_disk(4.0, 3.0, 0.3)  # the memory forgets it (a beam past its edge, a false track)
+    assert memory.occupied_count == 0
+    near = lambda pts: pts.shape[0] > 0 and bool((np.hypot(pts[:, 0] - 4.0, pts[:, 1] - 3.0) < 0.1).any())  # noqa: E731
+    assert near(layer.replan_obstacles(pose, 2.0))  # still stamped for the replan
+    assert not near(layer.replan_obstacles(pose, 17.0))  # and gone after the hold

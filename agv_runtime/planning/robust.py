@@ -206,7 +206,6 @@ class RobustLayer:
         self._request_xy: Optional[tuple[float, float]] = None
         self._plan_clear_xy: Optional[tuple[float, float]] = None
         self._held: list[tuple[np.ndarray, float]] = []  # cells that blocked a path, held until
-        self._now = 0.0
 
     # ------------------------------------------------------------------ plan hand-over
     def new_plan(self, path_xy: np.ndarray, new_goal: bool, t: float) -> None:
@@ -239,7 +238,6 @@ class RobustLayer:
             return False
         new = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
         new_len = float(np.hypot(*np.diff(new, axis=0).T).sum()) if new.shape[0] > 1 else 0.0
-        self._now = t
         left = self._advance(pose)
         if new_len < (1.0 - frac) * left or not self._route_clear(pose, t):
             return False
@@ -257,7 +255,6 @@ class RobustLayer:
     def step(self, scan: Scan, pose: Pose2D, t: float, nominal: VelocityCommand, previous: VelocityCommand,
              carrot_distance: float, dist_goal: float, perception: Perception) -> RobustOutcome:
         cfg = self.cfg
-        self._now = t
         self._record_trail(pose)
         remaining = self._advance(pose)
         people = people_rows(perception.people)
@@ -349,16 +346,17 @@ class RobustLayer:
         since = t - self._last_request_t
         if t < self._retry_after:
             return ""
-        if since >= BLOCKED_REPLAN_INTERVAL and self.path_blocked(pose):
+        if since >= BLOCKED_REPLAN_INTERVAL and self.path_blocked(pose, t):
             return "blocked"
         if since >= self.rcfg.replan_period and abs(mem.occupied_count - self._planned_count) >= MEMORY_REPLAN_CELLS:
             return "memory"
         return ""
 
-    def path_blocked(self, pose: Pose2D) -> bool:
+    def path_blocked(self, pose: Pose2D, t: float) -> bool:
         """Whether the path ahead (``PATH_CHECK_AHEAD`` m) passes within robot.radius of a
-        remembered obstacle (i.e. through the memory's C-space), beyond the robot's own spot.
-        Checked again only when the memory, the plan or the robot's place on it changed."""
+        remembered obstacle (i.e. through the memory's C-space) or a cell held from an earlier
+        block, beyond the robot's own spot, at time ``t`` (s). Checked again only when the
+        memory, the plan or the robot's place on it changed."""
         key = (self.memory.version, id(self._path), self._path_index // 4)
         if key == self._blocked_key:
             return False  # unchanged since a check that found nothing (a found block replans)
@@ -367,7 +365,7 @@ class RobustLayer:
         if ahead.shape[0] == 0:
             return False
         pts = self.memory.points_near(pose.x, pose.y, PATH_CHECK_AHEAD + self.radius)
-        held = self._held_points(self._now)
+        held = self._held_points(t)
         if held.shape[0]:
             pts = np.concatenate([pts, held], axis=0)
         if self._plan_clear_xy is not None and pts.shape[0]:
@@ -390,7 +388,7 @@ class RobustLayer:
             # after (cleared by a beam past its edge, or by a false track on it) must not send the
             # robot straight back into the passage it just turned away from.
             db, _ = cKDTree(ahead).query(pts, distance_upper_bound=self.radius)
-            self._held.append((pts[np.isfinite(db)].copy(), self._now + hold))
+            self._held.append((pts[np.isfinite(db)].copy(), t + hold))
         return True
 
     def _held_points(self, t: float) -> np.ndarray:
