@@ -395,7 +395,10 @@ class HybridPlanner:
         # The carrot is never nearer than a rollout at v_max reaches: the carrot term scores the
         # rollout's end against it, so a nearer carrot would make v = carrot / horizon the best
         # speed on an open, straight path (0.27 m/s with the 0.8 m minimum).
-        reach = self.cfg.robot.v_max * mc.horizon if mc.carrot_reach else 0.0
+        # Not while people are tracked: the motion layer's yielding and escapes were tuned on the
+        # nearer carrot, and driving at them faster leaves less room to yield.
+        calm = people_rows(perception.people).shape[0] == 0
+        reach = self.cfg.robot.v_max * mc.horizon if mc.carrot_reach and calm else 0.0
         carrot = min(max(view.r_win, mc.carrot_min, reach), mc.carrot_max)
         out = robust.step(scan, pose, t, dec.command, self._previous, carrot, dist_goal, perception)
         ch = dec.choice
