@@ -16,11 +16,15 @@ from agv_runtime.drivers.cia402 import DriveController
 from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 from tests import waiting
 
-# Short timeouts so every fault path runs in well under a second (heartbeat loss after 250 ms).
+# Short heartbeat, recovery and command timeouts so every fault path runs in about a second
+# (heartbeat loss after 250 ms). The reply timeouts (SDO, start-up, CiA 402 state steps) and the
+# drive's own master-silence watchdog are generous: the mock drive answers from a thread of this
+# process, which a loaded CI machine may not schedule for several hundred ms (the controller's
+# supervision forgives its own stalls, see test_a_stalled_supervisor_..., a reply timeout cannot).
 FAST = [
-    "drives.heartbeat_ms=100", "drives.startup_timeout=1.0", "drives.sdo_timeout=0.2",
-    "drives.state_timeout=0.5", "drives.recovery_interval=0.2", "drives.command_timeout=0.3",
-    "drives.comm_loss_ms=300", "drives.master_heartbeat_ms=50", "drives.stop_timeout=0.5",
+    "drives.heartbeat_ms=100", "drives.startup_timeout=3.0", "drives.sdo_timeout=1.0",
+    "drives.state_timeout=2.0", "drives.recovery_interval=0.2", "drives.command_timeout=0.3",
+    "drives.comm_loss_ms=1000", "drives.master_heartbeat_ms=50", "drives.stop_timeout=0.5",
 ]
 
 

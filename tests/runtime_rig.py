@@ -21,9 +21,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 # Quick drive bring-up and fault handling (see tests/drive_rig.py).
 FAST_DRIVES = [
-    "drives.heartbeat_ms=100", "drives.startup_timeout=1.0", "drives.sdo_timeout=0.2",
-    "drives.state_timeout=0.5", "drives.recovery_interval=0.2", "drives.command_timeout=0.3",
-    "drives.comm_loss_ms=300", "drives.master_heartbeat_ms=50", "drives.stop_timeout=0.3",
+    "drives.heartbeat_ms=100", "drives.startup_timeout=3.0", "drives.sdo_timeout=1.0",
+    "drives.state_timeout=2.0", "drives.recovery_interval=0.2", "drives.command_timeout=0.3",
+    "drives.comm_loss_ms=1000", "drives.master_heartbeat_ms=50", "drives.stop_timeout=0.3",
 ]
 
 

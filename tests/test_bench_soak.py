@@ -23,7 +23,11 @@ def test_two_minute_soak_samples_the_service_every_10_s(tmp_path):
     assert 11 <= len(samples) <= 13
     assert out["exit_code"] == 0 and out["service_errors"] == 0
     ts = [s["t_s"] for s in samples]
-    assert all(9.0 <= b - a <= 14.0 for a, b in zip(ts, ts[1:]))  # every 10 s (a goal send may delay one)
+    # On a 10 s grid: sample k is taken at k x 10 s or later, never a whole period late (a goal
+    # send blocks the sampler for at most its 3 s timeout; a late sample is followed by an early
+    # one because the grid, not the last sample, sets the next due time).
+    assert ts == sorted(ts)
+    assert all(10.0 * k - 0.01 <= t < 10.0 * (k + 1) for k, t in enumerate(ts, start=1)), ts
     for s in samples:
         assert 20.0 < s["rss_mb"] < 4000.0
         assert 0.0 < s["cpu_pct"] < 200.0  # one process: at most both cores

@@ -12,7 +12,7 @@ from agv_runtime.cli import main
 from agv_runtime.config import load_config
 from agv_runtime.devtools.mock_drive import MockDrive
 
-FAST = ["--set", "drives.heartbeat_ms=100", "--set", "drives.sdo_timeout=0.2", "--set", "drives.startup_timeout=1.0"]
+FAST = ["--set", "drives.heartbeat_ms=100", "--set", "drives.sdo_timeout=1.0", "--set", "drives.startup_timeout=3.0"]
 
 
 def _with_mock(profile, argv, inject=None):

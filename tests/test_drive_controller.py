@@ -46,7 +46,7 @@ CIA402_NODE1 = """
 601 40 00 10 00 00 00 00 00
 601 40 41 60 00 00 00 00 00
 601 2B 17 10 00 64 00 00 00
-601 23 16 10 01 2C 01 7F 00
+601 23 16 10 01 E8 03 7F 00
 601 2B 07 60 00 03 00 00 00
 601 2F 60 60 00 03 00 00 00
 601 40 61 60 00 00 00 00 00
@@ -93,7 +93,7 @@ ZLAC = """
 601 40 00 10 00 00 00 00 00
 601 40 41 60 00 00 00 00 00
 601 2B 17 10 00 64 00 00 00
-601 2B 00 20 00 2C 01 00 00
+601 2B 00 20 00 E8 03 00 00
 601 2B 0F 20 00 00 00 00 00
 601 2F 60 60 00 03 00 00 00
 601 40 61 60 00 00 00 00 00
@@ -356,7 +356,7 @@ def test_drive_reboot_is_a_fault_and_is_reinitialised():
             assert await until(lambda: rig.ctl.fault is not None)
             assert rig.ctl.fault.kind is FaultKind.REBOOTED
             assert await until(lambda: rig.ctl.healthy)
-            assert rig.mock.node().get(0x2000) == 300
+            assert rig.mock.node().get(0x2000) == 1000  # the rig's comm_loss_ms, re-written
 
     run(body())
 

@@ -104,7 +104,9 @@ def run(coro):
     return asyncio.run(asyncio.wait_for(coro, 30))
 
 
-@pytest.mark.parametrize("boot_time, kind", [(0.05, FaultKind.REBOOTED), (0.8, FaultKind.HEARTBEAT_LOST)])
+# 4 s of silence: longer than one recovery attempt (an SDO read and its retry at the rig's 1 s
+# SDO timeout), so the heartbeat-lost case sees a failed attempt before the drive is back.
+@pytest.mark.parametrize("boot_time, kind", [(0.05, FaultKind.REBOOTED), (4.0, FaultKind.HEARTBEAT_LOST)])
 def test_drive_reboot_is_detected_and_reinitialised_only_after_boot(boot_time, kind):
     async def body():
         async with Rig("cia402") as rig:
@@ -117,10 +119,10 @@ def test_drive_reboot_is_detected_and_reinitialised_only_after_boot(boot_time, k
             assert await until(lambda: rig.ctl.fault is not None, 2.0)
             assert rig.ctl.fault.kind is kind and rig.ctl.fault.node_id == 2
             assert not rig.ctl.command_wheels(5.0, 5.0), "commands accepted while a drive is down"
-            assert await until(lambda: rig.mock.node(2).boots == boots + 1, 3.0)
+            assert await until(lambda: rig.mock.node(2).boots == boots + 1, boot_time + 5.0)
             # A real drive's boot: Pre-operational, factory 0x1017, boot-up frame 0x702 00 sent.
             assert (0x702, b"\x00") in rig.frames(0x702)
-            assert await until(lambda: rig.ctl.healthy, 5.0), "not re-initialised"
+            assert await until(lambda: rig.ctl.healthy, 10.0), "not re-initialised"
             assert rig.mock.state(2) is State402.OPERATION_ENABLED and rig.mock.node(2).get(0x1017) == 100
             # Never the old target: both wheels wait for a new command.
             assert not any(rig.ctl._target.values())

@@ -33,3 +33,9 @@ drives:
   profile: cia402
   left_node_id: 1
   right_node_id: 2
+  # The simulated drives are mock drives answering from a thread or, with python-can-remote,
+  # another process behind a websocket, on a PC that also runs the planner and the simulator:
+  # reply timeouts for that, not for a real bus (robot.yaml keeps the defaults).
+  sdo_timeout: 1.0
+  startup_timeout: 5.0
+  state_timeout: 2.0
