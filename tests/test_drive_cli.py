@@ -66,8 +66,14 @@ def test_drive_jog_json_lines_then_stop_and_disable(capsys):
 
 
 def test_drive_jog_text_output_zlac(capsys):
+    import logging
+
+    drivers = logging.getLogger("agv_runtime.drivers.cia402")
+    before = (drivers.level, logging.getLogger("canopen").level)
     rc, _ = _with_mock("zlac8015d", ["--left", "20", "--right", "20", "--seconds", "0.3"])
     assert rc == 0
+    # The command silences the library logs while it runs and puts their levels back.
+    assert (drivers.level, logging.getLogger("canopen").level) == before
     out = capsys.readouterr().out
     assert "left" in out and "rpm" in out and "enabled" in out
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import logging
 import math
@@ -55,12 +56,20 @@ def _line(t: float, fb, as_json: bool) -> str:
 
 
 async def _jog(cfg, args) -> int:
+    # One line to the user, no library log noise (canopen logs every client-side SDO abort);
+    # the levels are put back afterwards (the command may run inside a longer-lived process).
+    with contextlib.ExitStack() as quiet:
+        for name in ("canopen", "agv_runtime.drivers.cia402"):
+            lg = logging.getLogger(name)
+            quiet.callback(lg.setLevel, lg.level)
+            lg.setLevel(logging.CRITICAL)
+        return await _drive(cfg, args)
+
+
+async def _drive(cfg, args) -> int:
     from agv_runtime.drivers.cia402 import DriveController, DriveError
     from agv_runtime.runtime.device_settings import bus_settings, drive_settings
 
-    # One line to the user, no library log noise (canopen logs every client-side SDO abort).
-    logging.getLogger("canopen").setLevel(logging.CRITICAL)
-    logging.getLogger("agv_runtime.drivers.cia402").setLevel(logging.CRITICAL)
     ctl = DriveController(bus_settings(cfg.can), drive_settings(cfg.drives))
     to_rad_s = 2.0 * math.pi / 60.0
     supervisor = None
