@@ -14,7 +14,7 @@ from agv_runtime.fleet.vda5050 import builders
 from agv_runtime.fleet.vda5050.machine import MachineSettings, Vda5050Machine, VehicleView
 from agv_runtime.fleet.vda5050.master import NodeSpec, action, instant_message, order_message
 from agv_runtime.fleet.vda5050.states import ActionStatus
-from agv_runtime.runtime.core import CancelGoal, GoalRequest, Pause, Resume, SetPose
+from agv_runtime.runtime.core import CancelGoal, CoreEvent, CoreEventKind, GoalRequest, Pause, Resume, SetPose
 from agv_runtime.types import Pose2D
 
 IDENT = builders.Identity("uagv", "v2", "agv-runtime", "r1")
@@ -311,7 +311,7 @@ def test_instant_actions_state_factsheet_init_position_and_unknown():
     assert (sp.pose.x, sp.pose.y) == (3.0, 4.0) and sp.pose.theta == pytest.approx(4.0 - 2 * math.pi)
     assert r.status("i1") == ActionStatus.RUNNING and r.state.last_node_id == "dock"
     r.pose = sp.pose
-    r.tick(events=("pose set to (3.00, 4.00, -2.283)",))
+    r.tick(events=(CoreEvent(CoreEventKind.POSE_SET, "pose set to (3.00, 4.00, -2.283)"),))
     assert r.status("i1") == ActionStatus.FINISHED
     r.instant(action("initPosition", "HARD", "i2", x=3.0, y=4.0, theta=0.0, mapId="elsewhere"))
     assert r.status("i2") == ActionStatus.FAILED and "not a map on this vehicle" in r.m.actions["i2"].result
@@ -333,7 +333,7 @@ def test_node_actions_wait_then_run_or_fail_when_the_node_is_reached():
     assert r.status("pk") == ActionStatus.FAILED and "'pick' is not supported" in r.m.actions["pk"].result
     r.arrive()
     assert r.status("ip") == ActionStatus.RUNNING  # node-scope initPosition (elevator) runs
-    r.tick(events=("pose set to (5.00, 5.00, 0.000)",))
+    r.tick(events=(CoreEvent(CoreEventKind.POSE_SET, "pose set to (5.00, 5.00, 0.000)"),))
     assert r.status("ip") == ActionStatus.FINISHED
 
 
@@ -343,7 +343,7 @@ def test_a_goal_the_core_could_not_plan_is_reported_and_retried():
     g = r.goal
     r.tick()  # the core took it
     r.goal, r.mode = None, "idle"  # ... and dropped it: no plan
-    r.tick(events=("goal rejected: goal unreachable",))
+    r.tick(events=(CoreEvent(CoreEventKind.GOAL_REJECTED, "goal rejected: goal unreachable"),))
     (e,) = r.errors("noRouteError")
     assert "goal unreachable" in e.description
     n = len([c for c in r.commands if c is g])

@@ -65,7 +65,16 @@ from agv_runtime.fleet.vda5050.states import (
     VehicleError,
     VisualizationSnapshot,
 )
-from agv_runtime.runtime.core import CancelGoal, CoreCommand, GoalRequest, Pause, Resume, SetPose
+from agv_runtime.runtime.core import (
+    CancelGoal,
+    CoreCommand,
+    CoreEvent,
+    CoreEventKind,
+    GoalRequest,
+    Pause,
+    Resume,
+    SetPose,
+)
 from agv_runtime.types import Pose2D
 
 INSTANT_ACTIONS = ("cancelOrder", "startPause", "stopPause", "initPosition", "stateRequest", "factsheetRequest")
@@ -145,7 +154,7 @@ class VehicleView:
     estop: bool = False
     field_violation: bool = False
     stop_reasons: tuple[str, ...] = ()
-    events: tuple[str, ...] = ()
+    events: tuple[CoreEvent, ...] = ()  # the core's events of this tick, matched on their kind
 
     @property
     def standstill(self) -> bool:
@@ -691,7 +700,7 @@ class Vda5050Machine:
             for aid in self._cancel_running:
                 self._set(aid, ActionStatus.FINISHED, "order cancelled; the vehicle stands still")
             self._cancel_running.clear()
-        if self._pose_set_pending and any(e.startswith("pose set to") for e in v.events):
+        if self._pose_set_pending and any(e.kind is CoreEventKind.POSE_SET for e in v.events):
             for aid in self._pose_set_pending:
                 self._set(aid, ActionStatus.FINISHED, "pose reset")
             self._pose_set_pending.clear()
@@ -760,7 +769,7 @@ class Vda5050Machine:
         if g.accepted and v.goal_request is not g.request:
             # The core dropped our goal: its plan failed (or someone else gave it another one).
             if g.retry_at is None:
-                reason = next((e[len("goal rejected: "):] for e in v.events if e.startswith("goal rejected: ")),
+                reason = next((e.partition(": ")[2] for e in v.events if e.kind is CoreEventKind.GOAL_REJECTED),
                               "the planner found no path")
                 self._add_error(VehicleError("noRouteError", "WARNING",
                                              f"no route to node {g.node.node_id!r}: {reason}; retrying every "
