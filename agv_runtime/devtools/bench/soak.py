@@ -94,7 +94,7 @@ def folder_bytes(directory: Path) -> tuple[int, int]:
 class _Procs:
     """Child processes, stopped in reverse order (SIGTERM, then SIGKILL after 5 s)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.items: list[subprocess.Popen] = []
 
     def add(self, p: subprocess.Popen) -> subprocess.Popen:
@@ -146,7 +146,7 @@ def _start_can(cfg, procs: _Procs) -> str:
 class _Listener:
     """The runtime's state and diagnostics, as they arrive (Zenoh callback threads)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.lock = threading.Lock()
         self.compute_ms: list[float] = []
         self.mode: Optional[str] = None
