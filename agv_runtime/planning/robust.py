@@ -206,6 +206,7 @@ class RobustLayer:
         self._request_xy: Optional[tuple[float, float]] = None
         self._plan_clear_xy: Optional[tuple[float, float]] = None
         self._held: list[tuple[np.ndarray, float]] = []  # cells that blocked a path, held until
+        self._people_seen = False  # the last period tracked someone
 
     # ------------------------------------------------------------------ plan hand-over
     def new_plan(self, path_xy: np.ndarray, new_goal: bool, t: float) -> None:
@@ -229,13 +230,15 @@ class RobustLayer:
     def keeps_route(self, path_xy: np.ndarray, reason: str, pose: Optional[Pose2D], t: float) -> bool:
         """Whether a replan's new path is dropped and the current route kept (hysteresis): only
         for a periodic replan (reason "memory"; a blocked path or a recovery always takes the new
-        one), when the rest of the current path is still clear of what a replan stamps (a longer
+        one) while nobody is tracked, when the rest of the current path is still clear of what a replan stamps (a longer
         new path may only mean the current one is blocked out of the block check's reach) and
         the new path is not shorter by ``recovery.route_hysteresis`` of what is left to drive. Without it, cells
         that come and go at the edge of what the LiDAR sees flip the route between two gaps."""
         frac = self.rcfg.route_hysteresis
         if reason != "memory" or frac <= 0.0 or self._path.shape[0] < 2 or self.memory is None or pose is None:
             return False
+        if self._people_seen:
+            return False  # with people about, a new route is how the robot gets out of their way
         new = np.asarray(path_xy, dtype=np.float64).reshape(-1, 2)
         new_len = float(np.hypot(*np.diff(new, axis=0).T).sum()) if new.shape[0] > 1 else 0.0
         left = self._advance(pose)
@@ -258,6 +261,7 @@ class RobustLayer:
         self._record_trail(pose)
         remaining = self._advance(pose)
         people = people_rows(perception.people)
+        self._people_seen = people.shape[0] > 0
         points = self.static_points(scan, pose, perception.moving_beams)
         v_cap = goal_braking_speed(dist_goal, cfg.planner.local.goal_tolerance, cfg.robot.acc_max) \
             if cfg.planner.local.goal_braking else math.inf

@@ -143,7 +143,8 @@ class RecoveryConfig:
     )
     route_hysteresis: float = spec(
         0.15, ge=0.0, lt=1.0, doc="a periodic replan (the memory changed) replaces a route that is still clear only "
-        "when its path is shorter by this fraction of the path still to drive (0: always replace)"
+        "when its path is shorter by this fraction of the path still to drive (0: always replace); not while "
+        "people are tracked"
     )
     blocked_hold_time: float = spec(
         15.0, ge=0.0, doc="the remembered cells that blocked a path stay obstacles for the replans this long (s), "
