@@ -79,6 +79,7 @@ class RecoveryManager:
         self.reason = ""
         self.turned = 0.0
         self.backed = 0.0
+        self.last_t = t  # the previous step's time (held periods move the clocks on)
 
     def new_plan(self, remaining: float) -> None:
         """A plan was installed: measure progress along it from here (the clocks keep running)."""
@@ -89,10 +90,19 @@ class RecoveryManager:
         self.active = Recovery.NONE
         self.progress_t = t
 
-    def step(self, t: float, remaining: float, yielding: bool) -> RecoveryStep:
+    def step(self, t: float, remaining: float, yielding: bool, held: bool = False) -> RecoveryStep:
         """Stall bookkeeping and the behaviour for period ``t``; ``remaining`` (m): path still to
-        drive along the current plan; ``yielding``: the motion layer waits for moving people."""
+        drive along the current plan; ``yielding``: the motion layer waits for moving people;
+        ``held``: the wheels were held for a cause outside the planner (drives not up, a stale
+        sensor, the e-stop), so the stall clocks stand still for that period."""
         cfg = self.cfg
+        if held and t > self.last_t:
+            shift = t - self.last_t
+            self.progress_t += shift
+            self.real_progress_t += shift
+            if self.yield_since is not None:
+                self.yield_since += shift
+        self.last_t = t
         gained = self.best - remaining
         if gained >= cfg.stall_distance:
             self.best = remaining

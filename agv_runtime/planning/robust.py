@@ -94,10 +94,13 @@ class Perception:
     """What perception hands the planner for one period: ``people`` (K, 11) tracked people as
     [x, y, vx, vy, radius, ax, ay, bx, by, half_width, walk_speed] (map frame, m, m/s; their
     walkway a -> b, walk_speed 0: none; K x 5 rows: no walkways); ``moving_beams`` (bool per beam of the scan):
-    returns of those people, which are not static obstacles."""
+    returns of those people, which are not static obstacles; ``held``: the wheels were held last
+    period for a cause outside the planner (a device, the e-stop, localization; not an obstacle),
+    so no progress then is no stall."""
 
     people: np.ndarray
     moving_beams: Optional[np.ndarray] = None
+    held: bool = False
 
 
 NO_PERCEPTION = Perception(np.zeros((0, 11), dtype=np.float64))
@@ -273,7 +276,7 @@ class RobustLayer:
                               carrot_distance, nominal, v_cap, nominal_weight=1.0 if self.lane == 0.0 else 0.0)
         yielding = self._last_choice is not None and people.shape[0] > 0 and (
             self._last_choice.kind == "escape" or self._last_choice.people_ttc < cfg.planner.motion.horizon)
-        rec = self.recovery.step(t, remaining, yielding)
+        rec = self.recovery.step(t, remaining, yielding, held=perception.held)
         if rec.failed:
             self._failed = rec.failed
             return RobustOutcome(STOP, failed=rec.failed, remaining=remaining)

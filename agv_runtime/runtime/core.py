@@ -26,7 +26,7 @@ import numpy as np
 from agv_runtime.config import Config
 from agv_runtime.control.fields import FieldSet
 from agv_runtime.control.kinematics import odometry_velocity, wheel_speeds
-from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, stop_zone_gap
+from agv_runtime.control.safety import SafetyDecision, SafetyInputs, SafetySupervisor, StopReason, stop_zone_gap
 from agv_runtime.localization.interface import PoseEstimate, PoseEstimator, WheelOdometry
 from agv_runtime.localization.localizer import make_pose_estimator
 from agv_runtime.perception import Track, make_tracker, pose_at
@@ -281,6 +281,9 @@ class RuntimeCore:
         self.walkways = WalkwayMemory(mcfg.walkway_memory, mcfg.walkway_min_length)
         self._tracks: tuple[Track, ...] = ()
         self._moving_beams: Optional[np.ndarray] = None
+        # The wheels were held last tick for a cause other than an obstacle (a device, the e-stop,
+        # localization): the planner's stall clocks stand still (Perception.held).
+        self._held = False
         self.scan_period = 1.0 / cfg.lidar.frequency
         self.max_wheel = cfg.drives.max_wheel_rad_s
         self._last_scan_seq = -1
@@ -476,6 +479,7 @@ class RuntimeCore:
             )
         )
         command = decision.limit(shaped)
+        self._held = not decision.allowed and decision.reasons != frozenset((StopReason.OBSTACLE,))
         self.motion.sent(command)
         wheels = wheel_speeds(command, self.cfg.drives.track_width, self.cfg.drives.wheel_radius, self.max_wheel)
         events = tuple(self._events)
@@ -528,10 +532,10 @@ class RuntimeCore:
                 dt = max(now - tr.stamp, 0.0)
                 lane = walk.row() if walk is not None else no_walkway()
                 rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius, *lane))
-        if not rows and self._moving_beams is None:
+        if not rows and self._moving_beams is None and not self._held:
             return NO_PERCEPTION
         people = np.array(rows, dtype=np.float64).reshape(-1, 11)
-        return Perception(people, self._moving_beams)
+        return Perception(people, self._moving_beams, self._held)
 
     def _set_goal_request(self, goal: Optional[GoalRequest]) -> None:
         self._goal_request = goal
