@@ -295,26 +295,17 @@ def test_mtls_acl_lets_the_dispatcher_send_every_documented_command_and_no_one_e
     dispatcher arrives; the same from an observer (fleet-monitor) or another robot (robot2) is
     dropped by Zenoh."""
     import asyncio
-    import dataclasses
     import json
 
-    from agv_runtime.config.sections.telemetry import TelemetryConfig, ZenohSessionConfig
     from agv_runtime.devtools.loopback import free_port
     from agv_runtime.localization.initial_pose import parse_initial_pose
     from agv_runtime.telemetry import Telemetry
     from agv_runtime.telemetry.commands import GoalCommand, InitialPoseCommand, ReleaseCommand, StopCommand
-    from tests.test_telemetry import _connected, _make_certs, _tls_client
+    from tests.test_telemetry import _connected, _make_certs, _mtls_acl_robot, _tls_client
 
     _make_certs(tmp_path, ["robot1", "dispatcher", "fleet-monitor", "robot2"])
     port = free_port()
-    text = (DATA / "zenoh" / "mtls-acl.json5").read_text()
-    text = (text.replace("tls/agv1.robots.example:7447", f"tls/localhost:{port}")
-            .replace("/etc/agv/zenoh/robot.", str(tmp_path / "robot1") + ".")
-            .replace("/etc/agv/zenoh/ca.pem", str(tmp_path / "ca.pem")))
-    conf = tmp_path / "robot.json5"
-    conf.write_text(text)
-    cfg = dataclasses.replace(TelemetryConfig(robot_id="robot1", accept_commands=True),
-                              zenoh=ZenohSessionConfig(config_file=str(conf)))
+    cfg = _mtls_acl_robot(tmp_path, port)
     payloads = {"goal": {"x": 1.0, "y": 2.0}, "stop": {"reason": "acl test"}, "release": {},
                 "initial_pose": {"x": 3.0, "y": 4.0, "theta": 0.5, "rough": False}}
     kinds = {"goal": GoalCommand, "stop": StopCommand, "release": ReleaseCommand, "initial_pose": InitialPoseCommand}

@@ -42,6 +42,16 @@ def step(mock: MockDrive, seconds: float) -> None:
         mock.advance(mock.test_clock.advance(TICK))
 
 
+def _drive_right_at_50_rpm(sdo) -> None:
+    """zlac8015d over SDO: comm-loss watchdog 100 ms (0x2000), enabled, velocity mode, the right
+    motor (0x60FF:02) at 50 rpm."""
+    sdo.download(0x2000, 0, (100).to_bytes(2, "little"))
+    for cw in (0x06, 0x07, 0x0F):
+        sdo.download(0x6040, 0, cw.to_bytes(2, "little"))
+    sdo.download(0x6060, 0, b"\x03")
+    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))
+
+
 def _abort(fn) -> int:
     with pytest.raises(canopen.SdoAbortedError) as err:
         fn()
@@ -134,12 +144,7 @@ def test_heartbeat_producer_and_zlac_comm_loss_stop(setup):
     n = len(heartbeats())
     step(mock, 0.15)
     assert len(heartbeats()) == n  # injected heartbeat stop
-    sdo = node.sdo
-    sdo.download(0x2000, 0, (100).to_bytes(2, "little"))
-    for cw in (0x06, 0x07, 0x0F):
-        sdo.download(0x6040, 0, cw.to_bytes(2, "little"))
-    sdo.download(0x6060, 0, b"\x03")
-    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))
+    _drive_right_at_50_rpm(node.sdo)
     step(mock, 0.05)
     assert mock.rpm(axis=1) > 10 and mock.node().comm_loss_trips == 0
     step(mock, 0.1)  # master silent for > 100 ms: the drive stops by itself
@@ -150,15 +155,10 @@ def test_heartbeat_producer_and_zlac_comm_loss_stop(setup):
 
 def test_zlac_comm_loss_watchdog_waits_out_a_stall_of_this_process(setup):
     mock, node, net = setup
-    sdo = node.sdo
-    sdo.download(0x2000, 0, (100).to_bytes(2, "little"))
-    for cw in (0x06, 0x07, 0x0F):
-        sdo.download(0x6040, 0, cw.to_bytes(2, "little"))
-    sdo.download(0x6060, 0, b"\x03")
-    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))
+    _drive_right_at_50_rpm(node.sdo)
     mock.advance(mock.test_clock.advance(0.3))  # one tick 300 ms late: the process was stalled
     assert mock.node().comm_loss_trips == 0
-    sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))  # what the master sent meanwhile
+    node.sdo.download(0x60FF, 2, (50).to_bytes(4, "little", signed=True))  # what the master sent meanwhile
     step(mock, 0.08)  # 80 ms of silence: below the 100 ms limit
     assert mock.node().comm_loss_trips == 0
     step(mock, 0.05)  # the master really is silent now

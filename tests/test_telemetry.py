@@ -353,20 +353,26 @@ def _tls_client(d: Path, name: str, port: int) -> zenoh.Session:
     return zenoh.open(c)
 
 
-@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI to make test certificates")
-def test_mtls_acl_example_lets_only_the_dispatcher_send_goals(tmp_path: Path):
-    """The shipped mtls-acl.json5 with test certificates and a loopback port: the dispatcher's
-    goal arrives; the fleet monitor still sees state but its goal is dropped."""
-    _make_certs(tmp_path, ["robot1", "dispatcher", "fleet-monitor"])
-    port = free_port()
+def _mtls_acl_robot(tmp_path: Path, port: int) -> TelemetryConfig:
+    """robot1's telemetry config with the shipped mtls-acl.json5, its certificates from
+    ``tmp_path`` (see _make_certs) and its TLS listener on localhost:``port``."""
     text = (REPO / "config" / "zenoh" / "mtls-acl.json5").read_text()
     text = (text.replace("tls/agv1.robots.example:7447", f"tls/localhost:{port}")
             .replace("/etc/agv/zenoh/robot.", str(tmp_path / "robot1") + ".")
             .replace("/etc/agv/zenoh/ca.pem", str(tmp_path / "ca.pem")))
     conf = tmp_path / "robot.json5"
     conf.write_text(text)
-    cfg = dataclasses.replace(TelemetryConfig(robot_id="robot1", accept_commands=True),
-                              zenoh=ZenohSessionConfig(config_file=str(conf)))
+    return dataclasses.replace(TelemetryConfig(robot_id="robot1", accept_commands=True),
+                               zenoh=ZenohSessionConfig(config_file=str(conf)))
+
+
+@pytest.mark.skipif(__import__("shutil").which("openssl") is None, reason="needs the openssl CLI to make test certificates")
+def test_mtls_acl_example_lets_only_the_dispatcher_send_goals(tmp_path: Path):
+    """The shipped mtls-acl.json5 with test certificates and a loopback port: the dispatcher's
+    goal arrives; the fleet monitor still sees state but its goal is dropped."""
+    _make_certs(tmp_path, ["robot1", "dispatcher", "fleet-monitor"])
+    port = free_port()
+    cfg = _mtls_acl_robot(tmp_path, port)
 
     async def main():
         with Telemetry(cfg) as tel:
