@@ -35,7 +35,12 @@ drives:
   right_node_id: 2
   # The simulated drives are mock drives answering from a thread or, with python-can-remote,
   # another process behind a websocket, on a PC that also runs the planner and the simulator:
-  # reply timeouts for that, not for a real bus (robot.yaml keeps the defaults).
+  # reply timeouts for that, not for a real bus (robot.yaml keeps the defaults). A busy PC
+  # stalls a process for up to a second: each side's silence limit is above that, so a stall
+  # is not taken for a lost drive (1 s) or a lost master (2 s). The fault paths are tested on
+  # rigs with short limits.
   sdo_timeout: 1.0
   startup_timeout: 5.0
   state_timeout: 2.0
+  heartbeat_loss_factor: 10.0
+  comm_loss_ms: 2000
