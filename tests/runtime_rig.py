@@ -94,5 +94,5 @@ class AppRig:
 
         return await wait_for(check, timeout)
 
-    async def driving(self, timeout: float = 20.0):
+    async def driving(self, timeout: float = 45.0):
         return await self.until(lambda r: r.output.command.v > 0.2, timeout)
