@@ -97,5 +97,10 @@ def test_unit_file_has_the_systemd_essentials(repo_root: Path):
     assert keys["Restart"] == "on-failure"
     assert keys["WatchdogSec"] == "2s"
     assert keys["NotifyAccess"] == "main"
+    # The first start compiles the planner kernels before READY, into a cache the service user
+    # can write (its StateDirectory), so later starts only load them.
+    assert int(keys["TimeoutStartSec"].removesuffix("s")) >= 120
+    cache = keys["Environment"].removeprefix("NUMBA_CACHE_DIR=")
+    assert cache.startswith("/var/lib/" + keys["StateDirectory"] + "/")
     # systemd takes a trailing "# ..." as part of the value: no inline comments allowed.
     assert not any("#" in ln for ln in lines)

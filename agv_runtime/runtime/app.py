@@ -41,7 +41,6 @@ from collections.abc import AsyncIterator, Callable, Iterator, Mapping
 from typing import Any, Optional
 
 from agv_runtime.config import Config, ConfigError, resolve_path
-from agv_runtime.planning.global_planner import warm_up
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.recorder import McapRecorder
 from agv_runtime.runtime.control_loop import ControlLoop, TickReport
@@ -52,6 +51,7 @@ from agv_runtime.runtime.parts import CommandSource, RuntimeCounters, StartupErr
 from agv_runtime.runtime.recorder_bridge import RecorderBridge
 from agv_runtime.runtime.run_metadata import run_metadata as config_metadata
 from agv_runtime.runtime.telemetry_bridge import TelemetryBridge
+from agv_runtime.runtime.warm import warm_up
 from agv_runtime.runtime.watchdog import Watchdog
 from agv_runtime.telemetry.payloads import fields_fields
 
@@ -189,7 +189,7 @@ class RuntimeApp:
     async def _compose(self, stack: contextlib.AsyncExitStack, budget: StopBudget) -> ControlLoop:
         cfg = self.cfg
         watchdog = self._watchdog = await stack.enter_async_context(Watchdog(cfg, self._env, self.counters))
-        warm_up()  # compile the planner cores before the first tick needs them
+        warm_up(cfg)  # load or compile every kernel a period needs, before the devices are up
         core = self.core = RuntimeCore(cfg, self.grid)
         # The effective config travels in the log, so `agv replay LOG` needs no --config.
         meta = {"config_period": str(cfg.control.period), "map": self.grid.name,
