@@ -316,6 +316,12 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
     best_n2 = np.full(c, cap2)
     clear = np.empty(c)
     clear_near = np.empty(c)
+    span_l = np.empty(c)
+    span_n = np.empty(c)
+    end_x = np.empty(c)
+    end_y = np.empty(c)
+    near_x = np.empty(c)
+    near_y = np.empty(c)
     for a in range(c):
         u1 = abs(cand_v[a])
         u0 = abs(v0) if directions[a] * v0 > 0.0 else 0.0
@@ -343,6 +349,17 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                 active = True
                 if lengths[a] > maxlen:
                     maxlen = lengths[a]
+        if not straight:
+            # The arc's end points per candidate, once per arc rather than once per point.
+            for a in range(g0, g1):
+                span = lengths[a] * kk
+                span_l[a] = span
+                end_x[a] = r * math.sin(span)
+                end_y[a] = r * (1.0 - math.cos(span))
+                span = nears[a] * kk
+                span_n[a] = span
+                near_x[a] = r * math.sin(span)
+                near_y[a] = r * (1.0 - math.cos(span))
         best_s = math.inf
         if active and n > 0:
             lim = maxlen + cap
@@ -399,22 +416,16 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                     ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
                     b2 = band * band
                     for a in range(g0, g1):
-                        span = lengths[a] * kk
-                        if ang <= span:
+                        if ang <= span_l[a]:
                             d2 = b2
                         else:
-                            ex = r * math.sin(span)
-                            ey = r * (1.0 - math.cos(span))
-                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                            d2 = min(start2, (x - end_x[a]) ** 2 + (y - end_y[a]) ** 2)
                         if d2 < best_d2[a]:
                             best_d2[a] = d2
-                        span = nears[a] * kk
-                        if ang <= span:
+                        if ang <= span_n[a]:
                             d2 = b2
                         else:
-                            ex = r * math.sin(span)
-                            ey = r * (1.0 - math.cos(span))
-                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                            d2 = min(start2, (x - near_x[a]) ** 2 + (y - near_y[a]) ** 2)
                         if d2 < best_n2[a]:
                             best_n2[a] = d2
         for a in range(g0, g1):
@@ -653,6 +664,14 @@ class MotionSelector:
         else:
             self.rev_kappa = np.zeros(0)
             self.rev_v = np.zeros(0)
+        # The kernel's parameters and weights (see _evaluate_kernel); the carrot distance and the
+        # nominal weight's scale are set per evaluation.
+        self._prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
+                              self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
+                              cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
+                              0.0, self.contact_margin, cfg.stop_margin, cfg.walkway_stop_time], dtype=np.float64)
+        self._weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed,
+                                  cfg.w_people, cfg.w_nominal, cfg.w_reverse], dtype=np.float64)
 
     def margin(self, speed: np.ndarray | float) -> np.ndarray | float:
         """Static clearance kept beyond the robot radius at ``speed`` (m/s)."""
@@ -710,105 +729,178 @@ class MotionSelector:
         cfg = self.cfg
         pose = inp.pose
         c, sn = math.cos(pose.theta), math.sin(pose.theta)
-
-        def to_robot(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            dx, dy = xy[:, 0] - pose.x, xy[:, 1] - pose.y
-            return c * dx + sn * dy, -sn * dx + c * dy
-
-        pts = np.asarray(inp.points_xy, dtype=np.float64).reshape(-1, 2)
-        px, py = to_robot(pts)
-        order = np.argsort(px * px + py * py, kind="stable")
-        px, py = np.ascontiguousarray(px[order]), np.ascontiguousarray(py[order])
-        path = np.asarray(inp.path_xy, dtype=np.float64).reshape(-1, 2)
-        carrot_d = float(inp.carrot_distance)
-        if path.shape[0]:
-            seg = np.hypot(*np.diff(path, axis=0).T) if path.shape[0] > 1 else np.zeros(0)
-            cum = np.concatenate([[0.0], np.cumsum(seg)])
-            final = bool(carrot_d >= cum[-1])
-            spacing = float(cum[-1]) / seg.size if seg.size else 0.1
-            step = max(1, int(round(0.1 / max(spacing, 1e-3))))
-            sub = path[::step]
-            sub_cum = cum[::step]
-            if not final and sub_cum[-1] < cum[-1]:
-                sub = np.vstack([sub, path[-1:]])
-                sub_cum = np.append(sub_cum, cum[-1])
-        else:
-            cum = np.zeros(1)
-            final = True
-            sub = np.array([[pose.x, pose.y]])
-            sub_cum = np.zeros(1)
-        sx, sy = to_robot(sub)
-        sx, sy = np.ascontiguousarray(sx), np.ascontiguousarray(sy)
-        # The carrot: the farthest path point within carrot_distance that the robot can drive to
-        # in a straight line (as the paper's switching takes the farthest key point in sight), so
-        # the cost never lures the robot across a corner the path goes round.
-        last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
-        last = min(max(last, 0), sub.shape[0] - 1)
-        q = _visible_index(px, py, sx, sy, last, self.radius + self.contact_margin)
-        if q < last:
-            q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
-            final = False
-            carrot_d = max(float(sub_cum[q]), MIN_CARROT)
-            cx, cy = float(sx[q]), float(sy[q])
-        elif path.shape[0]:
-            (cx,), (cy,) = to_robot(np.array([_point_at(path, cum, carrot_d)]))
-        else:
-            cx, cy = 0.0, 0.0
         rows = people_rows(inp.people)
-        ppl = np.zeros((rows.shape[0], 14), dtype=np.float64)
-        if rows.shape[0]:
-            qx, qy = to_robot(rows[:, :2])
-            ppl[:, 0], ppl[:, 1] = qx, qy
-            ppl[:, 2] = c * rows[:, 2] + sn * rows[:, 3]
-            ppl[:, 3] = -sn * rows[:, 2] + c * rows[:, 3]
-            ppl[:, 4] = rows[:, 4]
-            walk = rows[:, 10] > 0.0
-            if walk.any():
-                ax, ay = to_robot(rows[:, 5:7])
-                bx, by = to_robot(rows[:, 7:9])
-                length = np.hypot(bx - ax, by - ay)
-                ok_len = walk & (length > 1e-6)
-                safe = np.where(ok_len, length, 1.0)
-                ux, uy = (bx - ax) / safe, (by - ay) / safe
-                sp = np.clip((qx - ax) * ux + (qy - ay) * uy, 0.0, length)
-                ppl[:, 5], ppl[:, 6], ppl[:, 7], ppl[:, 8] = ax, ay, ux, uy
-                ppl[:, 9], ppl[:, 10], ppl[:, 11] = length, sp, rows[:, 9]
-                ppl[:, 12] = np.where(ok_len, rows[:, 10], 0.0)
-                along = ppl[:, 2] * ux + ppl[:, 3] * uy
-                ppl[:, 13] = np.where(np.abs(along) >= WALK_DIRECTION_SPEED, np.sign(along), 0.0)
-        prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
-                        self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
-                        cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
-                        carrot_d, self.contact_margin, cfg.stop_margin, cfg.walkway_stop_time])
-        weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed, cfg.w_people,
-                            cfg.w_nominal * inp.nominal_weight, cfg.w_reverse])
-        # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
-        # same arc form one group (the kernel works out each point's geometry once per arc).
-        v0 = float(inp.v0)
-        k0 = float(inp.omega0) / v0 if abs(v0) > 1e-3 else 0.0
-        moving = cand_v != 0.0
-        kappas = np.where(moving, cand_w / np.where(moving, cand_v, 1.0), k0)
-        directions = np.where(cand_v < 0.0, -1.0, np.where(moving, 1.0, 1.0 if v0 >= 0.0 else -1.0))
-        change = (kappas[1:] != kappas[:-1]) | (directions[1:] != directions[:-1])
-        groups = np.concatenate([[0], np.flatnonzero(change) + 1, [cand_v.size]]).astype(np.int64)
-        static_ok, static_t, contact, people_ttc, walk_stop, cost = _evaluate_kernel(
-            px, py, np.ascontiguousarray(cand_v, dtype=np.float64), np.ascontiguousarray(cand_w, dtype=np.float64),
-            np.ascontiguousarray(kappas), np.ascontiguousarray(directions), groups, v0, self.times, prm,
-            np.ascontiguousarray(sx), np.ascontiguousarray(sy), float(cx), float(cy), final,
-            np.ascontiguousarray(ppl), weights, float(nom_v), float(nom_w))
-        ok = static_ok & (people_ttc > cfg.people_hard_time) & ~np.isfinite(walk_stop)
+        ppl = _people_frame(rows, pose, c, sn) if rows.shape[0] else _NO_PEOPLE
+        ok, cost, static_ok, static_t, contact, people_ttc, walk_stop = _evaluate_fused(
+            _xy_array(inp.points_xy), float(pose.x), float(pose.y), c, sn, _xy_array(inp.path_xy),
+            float(inp.carrot_distance), np.ascontiguousarray(cand_v, dtype=np.float64),
+            np.ascontiguousarray(cand_w, dtype=np.float64), float(inp.v0), float(inp.omega0), self.times, self._prm,
+            self.radius + self.contact_margin, ppl, self._weights, float(inp.nominal_weight), float(nom_v),
+            float(nom_w), float(cfg.people_hard_time))
         return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc, walk_stop)
 
 
-def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float]:
-    """The point at arc length ``s`` (m) along ``path`` (clipped to its ends)."""
-    if path.shape[0] == 1 or s >= cum[-1]:
-        return float(path[-1, 0]), float(path[-1, 1])
-    k = int(np.searchsorted(cum, s, side="right")) - 1
-    k = min(max(k, 0), path.shape[0] - 2)
-    span = cum[k + 1] - cum[k]
-    f = (s - cum[k]) / span if span > 0 else 0.0
-    return float(path[k, 0] + f * (path[k + 1, 0] - path[k, 0])), float(path[k, 1] + f * (path[k + 1, 1] - path[k, 1]))
+_NO_PEOPLE = np.zeros((0, 14), dtype=np.float64)
+
+
+def _xy_array(xy: Any) -> np.ndarray:
+    """``xy`` as a C-contiguous (N, 2) float64 array (no copy when it already is one)."""
+    return np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+
+
+def _people_frame(rows: np.ndarray, pose: Pose2D, c: float, sn: float) -> np.ndarray:
+    """The kernel's (J, 14) people rows (see :func:`_evaluate_kernel`) in the robot frame at
+    ``pose`` (``c``, ``sn``: cos and sin of its heading) from (J, 11) map-frame rows."""
+
+    def to_robot(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        dx, dy = xy[:, 0] - pose.x, xy[:, 1] - pose.y
+        return c * dx + sn * dy, -sn * dx + c * dy
+
+    ppl = np.zeros((rows.shape[0], 14), dtype=np.float64)
+    qx, qy = to_robot(rows[:, :2])
+    ppl[:, 0], ppl[:, 1] = qx, qy
+    ppl[:, 2] = c * rows[:, 2] + sn * rows[:, 3]
+    ppl[:, 3] = -sn * rows[:, 2] + c * rows[:, 3]
+    ppl[:, 4] = rows[:, 4]
+    walk = rows[:, 10] > 0.0
+    if walk.any():
+        ax, ay = to_robot(rows[:, 5:7])
+        bx, by = to_robot(rows[:, 7:9])
+        length = np.hypot(bx - ax, by - ay)
+        ok_len = walk & (length > 1e-6)
+        safe = np.where(ok_len, length, 1.0)
+        ux, uy = (bx - ax) / safe, (by - ay) / safe
+        sp = np.clip((qx - ax) * ux + (qy - ay) * uy, 0.0, length)
+        ppl[:, 5], ppl[:, 6], ppl[:, 7], ppl[:, 8] = ax, ay, ux, uy
+        ppl[:, 9], ppl[:, 10], ppl[:, 11] = length, sp, rows[:, 9]
+        ppl[:, 12] = np.where(ok_len, rows[:, 10], 0.0)
+        along = ppl[:, 2] * ux + ppl[:, 3] * uy
+        ppl[:, 13] = np.where(np.abs(along) >= WALK_DIRECTION_SPEED, np.sign(along), 0.0)
+    return np.ascontiguousarray(ppl)
+
+
+@njit(nogil=True, cache=True)
+def _evaluate_fused(pts: np.ndarray, x0: float, y0: float, c: float, sn: float, path: np.ndarray, carrot_d: float,
+                    cand_v: np.ndarray, cand_w: np.ndarray, v0: float, omega0: float, times: np.ndarray,
+                    prm_base: np.ndarray, reach: float, ppl: np.ndarray, weights_base: np.ndarray,
+                    nominal_weight: float, nom_v: float, nom_w: float,
+                    hard_time: float) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """:meth:`MotionSelector._evaluate` in one compiled call: the robot-frame points (sorted by
+    distance, stably), the thinned path and its carrot, the candidates' arcs and groups, then
+    :func:`_evaluate_kernel`. ``pts``, ``path``: map frame (N, 2); (x0, y0) the robot, (c, sn)
+    cos and sin of its heading; ``prm_base``: the kernel's parameters with any carrot distance
+    (set here); ``weights_base``: its weights with the unscaled nominal weight; ``reach`` (m):
+    the disk :func:`_visible_index` drives. The arithmetic is the numpy version's, operation
+    for operation (a command must not change in its last bit). Returns (ok, cost, static_ok,
+    static_t, contact, people_ttc, walk_stop)."""
+    n = pts.shape[0]
+    px = np.empty(n)
+    py = np.empty(n)
+    key = np.empty(n)
+    for p in range(n):
+        dx = pts[p, 0] - x0
+        dy = pts[p, 1] - y0
+        rx = c * dx + sn * dy
+        ry = -sn * dx + c * dy
+        px[p] = rx
+        py[p] = ry
+        key[p] = rx * rx + ry * ry
+    order = np.argsort(key, kind="mergesort")
+    px = px[order]
+    py = py[order]
+    m = path.shape[0]
+    if m:
+        cum = np.empty(m)
+        cum[0] = 0.0
+        for i in range(m - 1):
+            cum[i + 1] = cum[i] + math.hypot(path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1])
+        final = carrot_d >= cum[m - 1]
+        spacing = cum[m - 1] / (m - 1) if m > 1 else 0.1
+        step = max(1, int(np.rint(0.1 / max(spacing, 1e-3))))
+        ns = (m + step - 1) // step
+        extra = (not final) and cum[(ns - 1) * step] < cum[m - 1]
+        cnt = ns + 1 if extra else ns
+        sub_x = np.empty(cnt)
+        sub_y = np.empty(cnt)
+        sub_cum = np.empty(cnt)
+        for i in range(ns):
+            sub_x[i] = path[i * step, 0]
+            sub_y[i] = path[i * step, 1]
+            sub_cum[i] = cum[i * step]
+        if extra:
+            sub_x[ns] = path[m - 1, 0]
+            sub_y[ns] = path[m - 1, 1]
+            sub_cum[ns] = cum[m - 1]
+    else:
+        cum = np.zeros(1)
+        final = True
+        cnt = 1
+        sub_x = np.full(1, x0)
+        sub_y = np.full(1, y0)
+        sub_cum = np.zeros(1)
+    sx = np.empty(cnt)
+    sy = np.empty(cnt)
+    for i in range(cnt):
+        dx = sub_x[i] - x0
+        dy = sub_y[i] - y0
+        sx[i] = c * dx + sn * dy
+        sy[i] = -sn * dx + c * dy
+    last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
+    last = min(max(last, 0), cnt - 1)
+    q = _visible_index(px, py, sx, sy, last, reach)
+    if q < last:
+        q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
+        final = False
+        carrot_d = max(sub_cum[q], MIN_CARROT)
+        cx, cy = sx[q], sy[q]
+    elif m:
+        if m == 1 or carrot_d >= cum[m - 1]:
+            tx, ty = path[m - 1, 0], path[m - 1, 1]
+        else:
+            k = int(np.searchsorted(cum, carrot_d, side="right")) - 1
+            k = min(max(k, 0), m - 2)
+            span = cum[k + 1] - cum[k]
+            f = (carrot_d - cum[k]) / span if span > 0 else 0.0
+            tx = path[k, 0] + f * (path[k + 1, 0] - path[k, 0])
+            ty = path[k, 1] + f * (path[k + 1, 1] - path[k, 1])
+        dx = tx - x0
+        dy = ty - y0
+        cx = c * dx + sn * dy
+        cy = -sn * dx + c * dy
+    else:
+        cx, cy = 0.0, 0.0
+    prm = prm_base.copy()
+    prm[15] = carrot_d
+    weights = weights_base.copy()
+    weights[6] = weights_base[6] * nominal_weight
+    # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
+    # same arc form one group (the kernel works out each point's geometry once per arc).
+    na = cand_v.shape[0]
+    k0 = omega0 / v0 if abs(v0) > 1e-3 else 0.0
+    kappas = np.empty(na)
+    directions = np.empty(na)
+    for a in range(na):
+        moving = cand_v[a] != 0.0
+        kappas[a] = cand_w[a] / cand_v[a] if moving else k0
+        if cand_v[a] < 0.0:
+            directions[a] = -1.0
+        elif moving:
+            directions[a] = 1.0
+        else:
+            directions[a] = 1.0 if v0 >= 0.0 else -1.0
+    groups_l = [0]
+    for a in range(1, na):
+        if kappas[a] != kappas[a - 1] or directions[a] != directions[a - 1]:
+            groups_l.append(a)
+    groups_l.append(na)
+    groups = np.array(groups_l, dtype=np.int64)
+    static_ok, static_t, contact, people_ttc, walk_stop, cost = _evaluate_kernel(
+        px, py, cand_v, cand_w, kappas, directions, groups, v0, times, prm, sx, sy, cx, cy, final, ppl, weights,
+        nom_v, nom_w)
+    ok = np.empty(na, dtype=np.bool_)
+    for a in range(na):
+        ok[a] = static_ok[a] and people_ttc[a] > hard_time and not math.isfinite(walk_stop[a])
+    return ok, cost, static_ok, static_t, contact, people_ttc, walk_stop
 
 
 PEOPLE_COLUMNS = 11
