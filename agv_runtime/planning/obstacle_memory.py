@@ -28,6 +28,7 @@ from agv_runtime.planning.risk import edt_squared
 from agv_runtime.types import Pose2D, Scan
 
 _EMPTY_XY = np.zeros((0, 2), dtype=np.float64)
+_NO_SKIP = np.zeros(0, dtype=np.bool_)
 # At most this many cells are remembered at once (a full memory marks no new cell): 2 MiB of
 # list, about 650 m^2 of unknown obstacles at 0.05 m cells.
 MAX_CELLS = 1 << 18
@@ -134,6 +135,38 @@ def _trace(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, ang
 
 
 @njit(nogil=True, cache=True)
+def _scan_update(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, beam_angles: np.ndarray,
+                 theta: float, ranges: np.ndarray, valid: np.ndarray, range_min: float, mark_range: float,
+                 clear_stop: float, clear_invalid: bool, skip: np.ndarray, use_skip: bool, res: float, hit: int,
+                 miss: int, cap: int, occupied: int, slot: np.ndarray, cells: np.ndarray,
+                 count: int) -> tuple[int, int]:  # pragma: no cover - compiled
+    """One scan's per-beam set-up (what to clear, what to mark; map-frame angles, grid units),
+    then :func:`_trace`. ``ranges`` (m) and ``beam_angles`` (rad, robot frame) per beam; ``skip``
+    (bool per beam, used when ``use_skip``): beams that clear but do not mark. Same arithmetic as
+    the numpy set-up it replaces, per element."""
+    n = ranges.shape[0]
+    angles = np.empty(n)
+    r_cells = np.empty(n)
+    clear_to = np.empty(n)
+    mark = np.empty(n, dtype=np.bool_)
+    for k in range(n):
+        r = ranges[k]
+        ok = valid[k] and r >= range_min
+        if ok:
+            c = min(r - clear_stop, mark_range)
+        elif clear_invalid:
+            c = mark_range
+        else:
+            c = 0.0
+        mark[k] = ok and r < mark_range and not (use_skip and skip[k])
+        angles[k] = beam_angles[k] + theta
+        r_cells[k] = r / res
+        clear_to[k] = c / res
+    return _trace(evidence, map_near, ox, oy, angles, r_cells, clear_to, mark, hit, miss, cap, occupied, slot, cells,
+                  count)
+
+
+@njit(nogil=True, cache=True)
 def _clear_box(evidence: np.ndarray, occupied: np.int8, slot: np.ndarray, cells: np.ndarray, count: int, i0: int, i1: int,
                j0: int, j1: int, ox: float, oy: float, res: float, x: float, y: float, r2: float) -> tuple[int, int]:
     """Zero every cell of the box whose centre is within sqrt(r2) of (x, y); returns (count,
@@ -185,19 +218,14 @@ class ObstacleMemory:
         clear but do not mark (returns of moving people). Returns the cells that changed state."""
         cfg, g = self.cfg, self.grid
         res = g.resolution
-        ok = scan.valid & (scan.ranges >= scan.range_min)
-        r = scan.ranges
-        in_range = ok & (r < cfg.mark_range)
-        clear_m = np.where(ok, np.minimum(r - cfg.clear_stop, cfg.mark_range), 0.0)
-        if cfg.clear_invalid:
-            clear_m = np.where(~ok, cfg.mark_range, clear_m)
-        mark = in_range if skip is None else in_range & ~np.asarray(skip, dtype=bool)
-        angles = scan.angles + pose.theta
         ox = (pose.x - g.origin_x) / res
         oy = (pose.y - g.origin_y) / res
-        self._count, changed = _trace(self.evidence, self.map_near, ox, oy, angles, r / res, clear_m / res, mark,
-                                      int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied),
-                                      self._slot, self._cells, self._count)
+        skip_arr = _NO_SKIP if skip is None else np.asarray(skip, dtype=bool)
+        self._count, changed = _scan_update(
+            self.evidence, self.map_near, ox, oy, scan.angles, float(pose.theta), scan.ranges, scan.valid,
+            float(scan.range_min), float(cfg.mark_range), float(cfg.clear_stop), bool(cfg.clear_invalid), skip_arr,
+            skip is not None, float(res), int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied),
+            self._slot, self._cells, self._count)
         if changed:
             self.version += 1
         return int(changed)

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from agv_runtime.planning.grid_map import GridMap
@@ -76,6 +77,38 @@ def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np
     cos = np.abs(dx * tx + dy * ty) / np.maximum(norm, 1e-9)
     along: np.ndarray = (norm > 1e-9) & (cos >= ALONG_COS)
     return along
+
+
+@njit(nogil=True, cache=True)
+def _any_within(pts: np.ndarray, ahead: np.ndarray, radius: float) -> bool:  # pragma: no cover - compiled
+    """Whether some point of ``pts`` (N, 2) is nearer than ``radius`` (m, strictly) to some
+    point of ``ahead`` (M, 2): what a cKDTree query with ``distance_upper_bound=radius`` finds,
+    with its arithmetic (squared distance dx^2 + dy^2 against radius^2), without building a tree
+    every period. Points outside the bounding box of ``ahead`` grown by the radius (and a
+    micrometre, so rounding never rejects a hit) are skipped before any pair is compared."""
+    m = ahead.shape[0]
+    if m == 0 or pts.shape[0] == 0:
+        return False
+    lo_x = hi_x = ahead[0, 0]
+    lo_y = hi_y = ahead[0, 1]
+    for a in range(1, m):
+        lo_x = min(lo_x, ahead[a, 0])
+        hi_x = max(hi_x, ahead[a, 0])
+        lo_y = min(lo_y, ahead[a, 1])
+        hi_y = max(hi_y, ahead[a, 1])
+    grow = radius + 1e-6
+    r2 = radius * radius
+    for p in range(pts.shape[0]):
+        x = pts[p, 0]
+        y = pts[p, 1]
+        if x < lo_x - grow or x > hi_x + grow or y < lo_y - grow or y > hi_y + grow:
+            continue
+        for a in range(m):
+            dx = x - ahead[a, 0]
+            dy = y - ahead[a, 1]
+            if dx * dx + dy * dy < r2:
+                return True
+    return False
 
 
 def _point_segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -145,6 +178,8 @@ class _FaceIndex:
         tx = np.floor((x - grid.origin_x) / self.TILE).astype(np.int64)
         ty = np.floor((y - grid.origin_y) / self.TILE).astype(np.int64)
         self.tiles: dict[tuple[int, int], np.ndarray] = {}
+        self._span: tuple[int, int, int, int] = (0, -1, 0, -1)  # tile range of _gathered
+        self._gathered = _EMPTY
         if x.size:
             key = tx * 100003 + ty
             order = np.argsort(key, kind="stable")
@@ -160,10 +195,16 @@ class _FaceIndex:
         ox, oy = self.origin
         t0x, t1x = int(math.floor((x - radius - ox) / self.TILE)), int(math.floor((x + radius - ox) / self.TILE))
         t0y, t1y = int(math.floor((y - radius - oy) / self.TILE)), int(math.floor((y + radius - oy) / self.TILE))
-        parts = [self.tiles[(i, j)] for i in range(t0x, t1x + 1) for j in range(t0y, t1y + 1) if (i, j) in self.tiles]
-        if not parts:
+        span = (t0x, t1x, t0y, t1y)
+        if span != self._span:
+            # The robot stays within the same tiles for many periods: gather them only on a change.
+            parts = [self.tiles[(i, j)] for i in range(t0x, t1x + 1) for j in range(t0y, t1y + 1)
+                     if (i, j) in self.tiles]
+            self._span = span
+            self._gathered = (np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]) if parts else _EMPTY
+        pts = self._gathered
+        if pts.shape[0] == 0:
             return _EMPTY
-        pts = np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
         return pts[(pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius]
 
 
@@ -386,8 +427,7 @@ class RobustLayer:
         ahead = ahead[far]
         if ahead.shape[0] == 0:
             return False
-        d, _ = cKDTree(pts).query(ahead, distance_upper_bound=self.radius)
-        if not np.isfinite(d).any():
+        if not _any_within(np.ascontiguousarray(pts), np.ascontiguousarray(ahead), self.radius):
             return False
         hold = self.rcfg.blocked_hold_time
         if hold > 0.0:
