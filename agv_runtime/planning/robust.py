@@ -35,6 +35,7 @@ from agv_runtime.planning.velocity import goal_braking_speed
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 _EMPTY = np.zeros((0, 2), dtype=np.float64)
+_NO_BEAMS = np.zeros(0, dtype=np.bool_)
 # Path ahead (m) checked against the memory, and given to the motion layer.
 PATH_CHECK_AHEAD = 6.0
 PATH_LOCAL_AHEAD = 4.0
@@ -77,6 +78,42 @@ def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np
     cos = np.abs(dx * tx + dy * ty) / np.maximum(norm, 1e-9)
     along: np.ndarray = (norm > 1e-9) & (cos >= ALONG_COS)
     return along
+
+
+@njit(nogil=True, cache=True)
+def _static_points(ranges: np.ndarray, valid: np.ndarray, beam_angles: np.ndarray, range_min: float,
+                   angle_min: float, angle_inc: float, moving: np.ndarray, use_moving: bool, x: float, y: float,
+                   theta: float, cand: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                   bearing: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """:meth:`RobustLayer.static_points` after the bearings: the scan's returns nearer than
+    STATIC_REACH (map frame; beams of ``moving`` left out when ``use_moving``), then the
+    candidates ``cand`` (M, 2; offsets ``dx, dy`` from the robot, map-frame ``bearing`` rad)
+    that the scan does not see, in order: a candidate is seen when the beam nearest its bearing
+    is valid and reaches to within 0.1 m of it (the scan's own returns already say what is
+    there). The arithmetic is the former numpy version's, per element."""
+    n = ranges.shape[0]
+    m = cand.shape[0]
+    out = np.empty((n + m, 2))
+    p = 0
+    for k in range(n):
+        r = ranges[k]
+        if valid[k] and r >= range_min and r < STATIC_REACH and not (use_moving and moving[k]):
+            a = beam_angles[k] + theta
+            out[p, 0] = x + r * math.cos(a)
+            out[p, 1] = y + r * math.sin(a)
+            p += 1
+    two_pi = 2.0 * math.pi
+    for q in range(m):
+        d = math.hypot(dx[q], dy[q])
+        b = bearing[q] - theta
+        b = (b + math.pi) % two_pi - math.pi
+        k = int(np.rint((b - angle_min) / angle_inc))
+        seen = 0 <= k < n and valid[k] and ranges[k] >= d - 0.1
+        if not seen:
+            out[p, 0] = cand[q, 0]
+            out[p, 1] = cand[q, 1]
+            p += 1
+    return out[:p].copy()
 
 
 @njit(nogil=True, cache=True)
@@ -610,33 +647,17 @@ class RobustLayer:
     def static_points(self, scan: Scan, pose: Pose2D, moving_beams: Optional[np.ndarray]) -> np.ndarray:
         """(P, 2) map-frame static obstacle points near the robot: the scan's returns (people's
         beams left out), and memory cells and map faces the scan does not see right now."""
-        ok = scan.valid & (scan.ranges >= scan.range_min) & (scan.ranges < STATIC_REACH)
-        if moving_beams is not None:
-            ok &= ~np.asarray(moving_beams, dtype=bool)
-        a = scan.angles[ok] + pose.theta
-        r = scan.ranges[ok]
-        parts = [np.stack([pose.x + r * np.cos(a), pose.y + r * np.sin(a)], axis=1)]
         unseen = [self._faces_near(pose, STATIC_REACH * 0.75)]
         if self.memory is not None:
             unseen.append(self.memory.points_near(pose.x, pose.y, self.cfg.planner.memory.local_radius))
         cand = np.concatenate(unseen, axis=0)
-        if cand.shape[0]:
-            parts.append(cand[~self._seen_by(scan, pose, cand)])
-        return np.concatenate(parts, axis=0)
-
-    @staticmethod
-    def _seen_by(scan: Scan, pose: Pose2D, pts: np.ndarray) -> np.ndarray:
-        """bool per point: the scan looks at it and its beam reaches (about) that far, so the
-        scan's own returns already say what is there."""
-        dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
-        d = np.hypot(dx, dy)
-        b = np.arctan2(dy, dx) - pose.theta
-        b = (b + math.pi) % (2.0 * math.pi) - math.pi
-        k = np.rint((b - scan.angle_min) / scan.angle_increment).astype(np.int64)
-        inside = (k >= 0) & (k < scan.count)
-        kk = np.clip(k, 0, scan.count - 1)
-        seen: np.ndarray = inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
-        return seen
+        # The bearings stay numpy's arctan2 (numba's math.atan2 can differ in the last bit).
+        dx, dy = cand[:, 0] - pose.x, cand[:, 1] - pose.y
+        bearing = np.arctan2(dy, dx)
+        moving = _NO_BEAMS if moving_beams is None else np.asarray(moving_beams, dtype=bool)
+        return _static_points(scan.ranges, scan.valid, scan.angles, float(scan.range_min), float(scan.angle_min),
+                              float(scan.angle_increment), moving, moving_beams is not None, float(pose.x),
+                              float(pose.y), float(pose.theta), cand, dx, dy, bearing)
 
     def _faces_near(self, pose: Pose2D, radius: float) -> np.ndarray:
         return self._faces.near(pose.x, pose.y, radius)
