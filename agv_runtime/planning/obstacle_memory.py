@@ -135,6 +135,30 @@ def _trace(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, ang
 
 
 @njit(nogil=True, cache=True)
+def points_within(pts: np.ndarray, x: float, y: float, radius: float) -> np.ndarray:  # pragma: no cover - compiled
+    """The rows of ``pts`` (N, 2, m) within ``radius`` (m) of (x, y), in order (a new array):
+    (px - x)^2 + (py - y)^2 <= radius^2, as the numpy mask it replaces computes it."""
+    n = pts.shape[0]
+    r2 = radius * radius
+    keep = np.empty(n, dtype=np.bool_)
+    cnt = 0
+    for p in range(n):
+        dx = pts[p, 0] - x
+        dy = pts[p, 1] - y
+        k = dx * dx + dy * dy <= r2
+        keep[p] = k
+        cnt += k
+    out = np.empty((cnt, 2))
+    q = 0
+    for p in range(n):
+        if keep[p]:
+            out[q, 0] = pts[p, 0]
+            out[q, 1] = pts[p, 1]
+            q += 1
+    return out
+
+
+@njit(nogil=True, cache=True)
 def _scan_update(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, beam_angles: np.ndarray,
                  theta: float, ranges: np.ndarray, valid: np.ndarray, range_min: float, mark_range: float,
                  clear_stop: float, clear_invalid: bool, skip: np.ndarray, use_skip: bool, res: float, hit: int,
@@ -276,8 +300,7 @@ class ObstacleMemory:
         pts = self.occupied_xy()
         if pts.shape[0] == 0:
             return _EMPTY_XY
-        near = (pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius
-        return pts[near]
+        return points_within(pts, float(x), float(y), float(radius))
 
     def explained(self, points_xy: np.ndarray) -> np.ndarray:
         """bool (M,): the point lies in an occupied memory cell (a static-structure explainer)."""

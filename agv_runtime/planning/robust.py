@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelector, people_rows
+from agv_runtime.planning.obstacle_memory import points_within
 from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
 from agv_runtime.planning.velocity import goal_braking_speed
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
@@ -242,7 +243,7 @@ class _FaceIndex:
         pts = self._gathered
         if pts.shape[0] == 0:
             return _EMPTY
-        return pts[(pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius]
+        return points_within(pts, float(x), float(y), float(radius))
 
 
 class RobustLayer:
