@@ -684,20 +684,13 @@ class MotionSelector:
         nom_w = float(np.clip(inp.nominal.omega, -self.omega_max, self.omega_max))
         # In arc order (the kernel's groups): forward arcs, the paper's command, standing (stop
         # and turns in place, braking on the current arc), reverse arcs.
-        fwd_v = np.minimum(self.fwd_v, cap)
-        parts_v = [fwd_v, [nom_v], np.zeros(self.turn_w.size)]
-        parts_w = [self.fwd_kappa * fwd_v, [nom_w], self.turn_w]
-        if inp.allow_reverse and self.rev_v.size:
-            parts_v.append(self.rev_v)
-            parts_w.append(self.rev_kappa * self.rev_v)
-        cand_v = np.concatenate(parts_v)
-        cand_w = np.concatenate(parts_w)
-        nominal = fwd_v.size
+        cand_v, cand_w = _candidates(self.fwd_v, self.fwd_kappa, self.turn_w, self.rev_v, self.rev_kappa,
+                                     bool(inp.allow_reverse), float(cap), nom_v, nom_w)
+        nominal = self.fwd_v.size
         ev = self._evaluate(inp, cand_v, cand_w, nom_v, nom_w)
-        ok, cost = ev.ok, ev.cost
+        idx, admissible = _choose(ev.ok, ev.cost, ev.static_ok, ev.static_t, ev.people_ttc, ev.walk_stop)
         n = cand_v.size
-        if ok.any():
-            idx = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
+        if admissible:
             if idx == nominal:
                 kind = "nominal"
             elif cand_v[idx] < 0.0:
@@ -707,14 +700,9 @@ class MotionSelector:
             else:
                 kind = "candidate"
         else:
-            # Nothing admissible: the motion whose first trouble is latest, then the cheapest.
-            trouble = np.minimum(np.minimum(np.where(ev.static_ok, math.inf, ev.static_t), ev.people_ttc),
-                                 ev.walk_stop)
-            pool = np.flatnonzero(trouble >= trouble.max() - 1e-9)
-            idx = int(pool[np.argmin(cost[pool])])
             kind = "escape"
-        return MotionChoice(VelocityCommand(float(cand_v[idx]), float(cand_w[idx])), kind, int(ok.sum()), n,
-                            float(ev.contact[idx]), float(ev.people_ttc[idx]), float(cost[idx]))
+        return MotionChoice(VelocityCommand(float(cand_v[idx]), float(cand_w[idx])), kind, admissible, n,
+                            float(ev.contact[idx]), float(ev.people_ttc[idx]), float(ev.cost[idx]))
 
     def evaluate(self, inp: MotionInputs, command: VelocityCommand) -> MotionChoice:
         """The checks for one given command (e.g. a recovery behaviour); admissible is 1 or 0."""
@@ -741,6 +729,72 @@ class MotionSelector:
 
 
 _NO_PEOPLE = np.zeros((0, 14), dtype=np.float64)
+
+
+@njit(nogil=True, cache=True)
+def _candidates(fwd_v: np.ndarray, fwd_kappa: np.ndarray, turn_w: np.ndarray, rev_v: np.ndarray,
+                rev_kappa: np.ndarray, allow_reverse: bool, cap: float, nom_v: float,
+                nom_w: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """(v, omega) of every candidate, in arc order: the forward arcs at their speeds capped at
+    ``cap`` (m/s), the paper's command, standing (stop and turns in place), then the reverse
+    arcs when allowed."""
+    nf = fwd_v.shape[0]
+    nt = turn_w.shape[0]
+    nr = rev_v.shape[0] if allow_reverse else 0
+    n = nf + 1 + nt + nr
+    v = np.empty(n)
+    w = np.empty(n)
+    for a in range(nf):
+        u = min(fwd_v[a], cap)
+        v[a] = u
+        w[a] = fwd_kappa[a] * u
+    v[nf] = nom_v
+    w[nf] = nom_w
+    for a in range(nt):
+        v[nf + 1 + a] = 0.0
+        w[nf + 1 + a] = turn_w[a]
+    for a in range(nr):
+        v[nf + 1 + nt + a] = rev_v[a]
+        w[nf + 1 + nt + a] = rev_kappa[a] * rev_v[a]
+    return v, w
+
+
+@njit(nogil=True, cache=True)
+def _first_min(cost: np.ndarray, pick: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The index with the least cost among ``pick`` (bool per candidate), the first of equals
+    (and the first NaN, as numpy's argmin); -1 when nothing is picked."""
+    best = -1
+    bv = 0.0
+    for a in range(cost.shape[0]):
+        if not pick[a]:
+            continue
+        v = cost[a]
+        if best < 0 or v < bv:
+            best = a
+            bv = v
+        if math.isnan(v):
+            return a
+    return best
+
+
+@njit(nogil=True, cache=True)
+def _choose(ok: np.ndarray, cost: np.ndarray, static_ok: np.ndarray, static_t: np.ndarray, people_ttc: np.ndarray,
+            walk_stop: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
+    """(chosen candidate, how many are admissible): the cheapest admissible one; with none, the
+    motion whose first trouble (static contact, a person, a walkway where it stops) is latest,
+    then the cheapest of those."""
+    n = ok.shape[0]
+    count = 0
+    for a in range(n):
+        count += ok[a]
+    if count:
+        return _first_min(cost, ok), count
+    trouble = np.empty(n)
+    for a in range(n):
+        t = math.inf if static_ok[a] else static_t[a]
+        trouble[a] = min(min(t, people_ttc[a]), walk_stop[a])
+    top = trouble.max()
+    return _first_min(cost, trouble >= top - 1e-9), 0
 
 
 def _xy_array(xy: Any) -> np.ndarray:
