@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 
 @dataclass(frozen=True)
@@ -63,19 +64,45 @@ def near_field_blocked(ranges: np.ndarray, valid: np.ndarray, angle_increment: f
     """bool per beam: some valid return with ``rho < near_range`` lies within ``radius`` of the
     ray (ahead of the robot along it), i.e. beams within ``asin(radius / rho)`` of that return's
     beam (all beams within 90 deg if ``rho <= radius``). Difference-array union: O(N + M)."""
-    n = ranges.size
-    near = np.flatnonzero(valid & (ranges < near_range))
+    ranges = np.asarray(ranges, dtype=np.float64)
+    near, ratio = _near_returns(ranges, np.asarray(valid, dtype=np.bool_), float(near_range), float(radius))
     if near.size == 0:
-        return np.zeros(n, dtype=bool)
-    rho = ranges[near]
-    half = np.arcsin(np.minimum(radius / np.maximum(rho, 1e-9), 1.0))
-    width = np.floor(half / angle_increment + 1e-9).astype(np.int64)
-    lo = np.maximum(near - width, 0)
-    hi = np.minimum(near + width, n - 1)
+        return np.zeros(ranges.size, dtype=bool)
+    half = np.arcsin(ratio)  # numpy's arcsin, to the bit (numba's asin can differ in the last bit)
+    return _mark_spans(ranges.size, near, half, float(angle_increment))
+
+
+@njit(nogil=True, cache=True)
+def _near_returns(ranges: np.ndarray, valid: np.ndarray, near_range: float,
+                  radius: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Beams of valid returns nearer than ``near_range`` and min(radius / rho, 1) for each."""
+    n = ranges.shape[0]
+    near = np.empty(n, dtype=np.int64)
+    ratio = np.empty(n)
+    m = 0
+    for k in range(n):
+        if valid[k] and ranges[k] < near_range:
+            near[m] = k
+            ratio[m] = min(radius / max(ranges[k], 1e-9), 1.0)
+            m += 1
+    return near[:m], ratio[:m].copy()
+
+
+@njit(nogil=True, cache=True)
+def _mark_spans(n: int, near: np.ndarray, half: np.ndarray,
+                angle_increment: float) -> np.ndarray:  # pragma: no cover - compiled
+    """bool per beam: within floor(half / dPhi) beams of a near return (difference-array union)."""
     diff = np.zeros(n + 1, dtype=np.int64)
-    np.add.at(diff, lo, 1)
-    np.add.at(diff, hi + 1, -1)
-    return np.cumsum(diff[:n]) > 0
+    for e in range(near.shape[0]):
+        width = int(math.floor(half[e] / angle_increment + 1e-9))
+        diff[max(near[e] - width, 0)] += 1
+        diff[min(near[e] + width, n - 1) + 1] -= 1
+    out = np.empty(n, dtype=np.bool_)
+    acc = 0
+    for k in range(n):
+        acc += diff[k]
+        out[k] = acc > 0
+    return out
 
 
 def corridor_free_distance(x: np.ndarray, y: np.ndarray, radius: float) -> float:

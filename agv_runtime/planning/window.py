@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from typing import Optional
 
 import numpy as np
+from numba import njit
 
 # Beam counting in the widening tolerates this much rounding in theta / dPhi.
 _BEAM_EPS = 1e-9
@@ -66,35 +67,74 @@ def widen_obstacles(dw: np.ndarray, r_win: float, r_rob: float, angle_increment:
     **[decision]** "gets dw_j" means ``dw = min(dw, dw_j)``: widening never moves a nearer
     obstacle farther away. Edges are found on the un-widened distances.
     """
-    n = dw.size
-    out = dw.copy()
-    if n < 2:
-        return out
-    obst = dw < r_win
-    up = np.flatnonzero(obst[:-1] & ~obst[1:])  # j obstacle, j+1 free: widen toward +angle
-    down = np.flatnonzero(~obst[:-1] & obst[1:]) + 1  # j obstacle, j-1 free: widen toward -angle
-    if up.size == 0 and down.size == 0:
-        return out
-    j = np.concatenate([up, down])
-    direction = np.concatenate([np.ones(up.size, np.int64), -np.ones(down.size, np.int64)])
+    dw = np.asarray(dw, dtype=np.float64)
+    j, direction = _edges(dw, float(r_win))
+    if j.size == 0:
+        return dw.copy()
     dj = dw[j]
-    theta = np.arctan2(r_rob, dj)  # atan(r_rob / dw_j), also defined for dw_j = 0
-    count = np.floor(theta / angle_increment + _BEAM_EPS).astype(np.int64)
-    count = np.minimum(count, n)
-    width = int(count.max()) + 1
-    offsets = np.arange(width, dtype=np.int64)
-    idx = j[:, None] + direction[:, None] * offsets[None, :]
-    keep = (offsets[None, :] <= count[:, None]) & (idx >= 0) & (idx < n)
-    np.minimum.at(out, idx[keep], np.broadcast_to(dj[:, None], idx.shape)[keep])
+    theta = np.arctan2(r_rob, dj)  # atan(r_rob / dw_j), also defined for dw_j = 0 (numpy's, to the bit)
+    return _widen(dw, j, direction, dj, theta, float(angle_increment))
+
+
+@njit(nogil=True, cache=True)
+def _edges(dw: np.ndarray, r_win: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """Obstacle edge beams of :func:`widen_obstacles`: (beam j, direction +1 toward +angle where
+    j+1 is free, -1 toward -angle where j-1 is free); the +1 edges first, each in beam order."""
+    n = dw.shape[0]
+    j = np.empty(2 * n, dtype=np.int64)
+    direction = np.empty(2 * n, dtype=np.int64)
+    m = 0
+    for k in range(n - 1):
+        if dw[k] < r_win and not dw[k + 1] < r_win:
+            j[m] = k
+            direction[m] = 1
+            m += 1
+    for k in range(n - 1):
+        if not dw[k] < r_win and dw[k + 1] < r_win:
+            j[m] = k + 1
+            direction[m] = -1
+            m += 1
+    return j[:m], direction[:m]
+
+
+@njit(nogil=True, cache=True)
+def _widen(dw: np.ndarray, j: np.ndarray, direction: np.ndarray, dj: np.ndarray, theta: np.ndarray,
+           angle_increment: float) -> np.ndarray:  # pragma: no cover - compiled
+    """``dw`` with every edge's distance ``dj`` spread over floor(theta / dPhi) beams its way
+    (min with what is there; see :func:`widen_obstacles`)."""
+    n = dw.shape[0]
+    out = dw.copy()
+    for e in range(j.shape[0]):
+        count = min(int(math.floor(theta[e] / angle_increment + _BEAM_EPS)), n)
+        d = dj[e]
+        for o in range(count + 1):
+            i = j[e] + direction[e] * o
+            if i < 0 or i >= n:
+                continue
+            if d < out[i]:
+                out[i] = d
     return out
 
 
 def travelable_runs(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Eq. 8 split: (starts, ends) inclusive beam indices of the contiguous runs of ``free``."""
-    edges = np.diff(np.concatenate(([0], free.view(np.int8), [0])))
-    starts = np.flatnonzero(edges == 1)
-    ends = np.flatnonzero(edges == -1) - 1
-    return starts, ends
+    return _runs(np.asarray(free, dtype=np.bool_))
+
+
+@njit(nogil=True, cache=True)
+def _runs(free: np.ndarray) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    n = free.shape[0]
+    starts = np.empty(n, dtype=np.int64)
+    ends = np.empty(n, dtype=np.int64)
+    m = 0
+    for k in range(n):
+        if free[k]:
+            if k == 0 or not free[k - 1]:
+                starts[m] = k
+            if k == n - 1 or not free[k + 1]:
+                ends[m] = k
+                m += 1
+    return starts[:m].copy(), ends[:m].copy()
 
 
 def build_window(ranges: np.ndarray, r_win: float, r_rob: float, angle_increment: float) -> WindowView:
