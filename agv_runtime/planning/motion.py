@@ -412,9 +412,23 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                         best_s = sc
                 elif rho <= 1e-12 and r < d:
                     best_s = 0.0
+                b2 = band * band
+                need = False
                 if band < cap:
+                    # Whether the point is on the swept arc or past its end (the angle below)
+                    # matters only when one of the two distances could improve a candidate.
+                    for a in range(g0, g1):
+                        if b2 < best_d2[a] or b2 < best_n2[a]:
+                            need = True
+                            break
+                        if min(start2, (x - end_x[a]) ** 2 + (y - end_y[a]) ** 2) < best_d2[a]:
+                            need = True
+                            break
+                        if min(start2, (x - near_x[a]) ** 2 + (y - near_y[a]) ** 2) < best_n2[a]:
+                            need = True
+                            break
+                if need:
                     ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
-                    b2 = band * band
                     for a in range(g0, g1):
                         if ang <= span_l[a]:
                             d2 = b2
@@ -459,14 +473,19 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
         ex_ = 0.0
         ey_ = 0.0
         eth = 0.0
+        x = y = th = 0.0
         for b in range(k):
             t = times[b]
             _, s_t = _speed_at(u0, u1, acc, dec, t)
-            s_e = min(s_t, free_s)
-            x, y, th = _arc_at(kappa, direction * s_e)
-            if not moving and w != 0.0:
-                _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
-                th = th + (turned if w > 0.0 else -turned)
+            sampled = (b + 1) % step == 0 and m > 0
+            if final or sampled or b == k - 1:
+                # The braked pose only feeds the goal distance (final), the path samples and the
+                # end pose: elsewhere its trigonometry is skipped (the results are the same).
+                s_e = min(s_t, free_s)
+                x, y, th = _arc_at(kappa, direction * s_e)
+                if not moving and w != 0.0:
+                    _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
+                    th = th + (turned if w > 0.0 else -turned)
             passed = False
             if final:
                 dc = (x - carrot_x) ** 2 + (y - carrot_y) ** 2
@@ -476,7 +495,7 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                     # Past the goal the robot will have stopped: the rest of the rollout is no
                     # distance from a path that ends there.
                     passed = dc > best_c2 + 1e-12
-            if (b + 1) % step == 0 and m > 0 and not passed:
+            if sampled and not passed:
                 bd = math.inf
                 for q in range(m):
                     dq = (x - path_x[q]) ** 2 + (y - path_y[q]) ** 2
