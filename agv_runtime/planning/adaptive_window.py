@@ -13,6 +13,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from agv_runtime.config.sections.planner_local import LocalPlannerConfig
 from agv_runtime.config.sections.robot import RobotConfig
@@ -21,7 +22,6 @@ from agv_runtime.planning.clearance import (
     ClearanceMargins,
     clearance_margins,
     clearance_speed,
-    corridor_free_distance,
     near_field_blocked,
 )
 from agv_runtime.planning.direction import DirectionChoice, beam_index, choose_direction, in_field_of_view
@@ -153,10 +153,30 @@ class AdaptiveWindowPlanner:
     def free_ahead(self, scan: Scan) -> float:
         """Free straight-ahead distance (m) of the clearance disk (:attr:`margins`) among the
         scan's valid returns (beyond the paper, see :func:`clearance_speed`)."""
-        ok = scan.valid & (scan.ranges >= scan.range_min)
-        r = scan.ranges[ok]
-        a = scan.angles[ok]
-        return corridor_free_distance(r * np.cos(a), r * np.sin(a), self.clearance_radius)
+        return _free_ahead(scan.ranges, scan.valid, scan.angles, float(scan.range_min), float(self.clearance_radius))
+
+
+@njit(nogil=True, cache=True)
+def _free_ahead(ranges: np.ndarray, valid: np.ndarray, angles: np.ndarray, range_min: float,
+                radius: float) -> float:  # pragma: no cover - compiled
+    """:func:`~agv_runtime.planning.clearance.corridor_free_distance` of the scan's valid returns
+    (robot frame), in one pass with the same arithmetic per return."""
+    best = math.inf
+    found = False
+    for k in range(ranges.shape[0]):
+        r = ranges[k]
+        if not (valid[k] and r >= range_min):
+            continue
+        x = r * math.cos(angles[k])
+        y = r * math.sin(angles[k])
+        if x > 0.0 and abs(y) < radius:
+            f = x - math.sqrt(radius * radius - y * y)
+            if not found or f < best:
+                best = f
+                found = True
+    if not found:
+        return math.inf
+    return max(best, 0.0)
 
 
 def subgoal_polar(x: float, y: float, theta: float, gx: float, gy: float) -> tuple[float, float]:
