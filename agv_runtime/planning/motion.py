@@ -450,6 +450,10 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
             else:
                 clear[a] = now_clear
                 clear_near[a] = now_clear
+    # The people term's weight per rollout step (the same for every candidate).
+    weights_t = np.empty(k)
+    for b in range(k):
+        weights_t[b] = math.exp(-times[b] / max(horizon, 1e-6))
     for a in range(c):
         v = cand_v[a]
         w = cand_w[a]
@@ -474,15 +478,21 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
         ey_ = 0.0
         eth = 0.0
         x = y = th = 0.0
+        rx = ry = rth = 0.0
         for b in range(k):
             t = times[b]
             _, s_t = _speed_at(u0, u1, acc, dec, t)
+            if jn > 0:
+                rx, ry, rth = _arc_at(kappa, direction * s_t)
             sampled = (b + 1) % step == 0 and m > 0
             if final or sampled or b == k - 1:
                 # The braked pose only feeds the goal distance (final), the path samples and the
                 # end pose: elsewhere its trigonometry is skipped (the results are the same).
                 s_e = min(s_t, free_s)
-                x, y, th = _arc_at(kappa, direction * s_e)
+                if jn > 0 and s_t < free_s:
+                    x, y, th = rx, ry, rth  # not braked yet: the people's pose is the same call
+                else:
+                    x, y, th = _arc_at(kappa, direction * s_e)
                 if not moving and w != 0.0:
                     _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
                     th = th + (turned if w > 0.0 else -turned)
@@ -505,8 +515,7 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                 path_cnt += 1
             ex_, ey_, eth = x, y, th
             if jn > 0:
-                rx, ry, _ = _arc_at(kappa, direction * s_t)
-                wt = math.exp(-t / max(horizon, 1e-6))
+                wt = weights_t[b]
                 for j in range(jn):
                     qx = ppl[j, 0] + ppl[j, 2] * t
                     qy = ppl[j, 1] + ppl[j, 3] * t
@@ -824,32 +833,59 @@ def _xy_array(xy: Any) -> np.ndarray:
 def _people_frame(rows: np.ndarray, pose: Pose2D, c: float, sn: float) -> np.ndarray:
     """The kernel's (J, 14) people rows (see :func:`_evaluate_kernel`) in the robot frame at
     ``pose`` (``c``, ``sn``: cos and sin of its heading) from (J, 11) map-frame rows."""
+    return _people_rows_robot(np.ascontiguousarray(rows, dtype=np.float64), float(pose.x), float(pose.y), c, sn)
 
-    def to_robot(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        dx, dy = xy[:, 0] - pose.x, xy[:, 1] - pose.y
-        return c * dx + sn * dy, -sn * dx + c * dy
 
-    ppl = np.zeros((rows.shape[0], 14), dtype=np.float64)
-    qx, qy = to_robot(rows[:, :2])
-    ppl[:, 0], ppl[:, 1] = qx, qy
-    ppl[:, 2] = c * rows[:, 2] + sn * rows[:, 3]
-    ppl[:, 3] = -sn * rows[:, 2] + c * rows[:, 3]
-    ppl[:, 4] = rows[:, 4]
-    walk = rows[:, 10] > 0.0
-    if walk.any():
-        ax, ay = to_robot(rows[:, 5:7])
-        bx, by = to_robot(rows[:, 7:9])
-        length = np.hypot(bx - ax, by - ay)
-        ok_len = walk & (length > 1e-6)
-        safe = np.where(ok_len, length, 1.0)
-        ux, uy = (bx - ax) / safe, (by - ay) / safe
-        sp = np.clip((qx - ax) * ux + (qy - ay) * uy, 0.0, length)
-        ppl[:, 5], ppl[:, 6], ppl[:, 7], ppl[:, 8] = ax, ay, ux, uy
-        ppl[:, 9], ppl[:, 10], ppl[:, 11] = length, sp, rows[:, 9]
-        ppl[:, 12] = np.where(ok_len, rows[:, 10], 0.0)
-        along = ppl[:, 2] * ux + ppl[:, 3] * uy
-        ppl[:, 13] = np.where(np.abs(along) >= WALK_DIRECTION_SPEED, np.sign(along), 0.0)
-    return np.ascontiguousarray(ppl)
+@njit(nogil=True, cache=True)
+def _people_rows_robot(rows: np.ndarray, x0: float, y0: float, c: float,
+                       sn: float) -> np.ndarray:  # pragma: no cover - compiled
+    """See :func:`_people_frame`. When any row has a walkway, the walkway columns are filled
+    for every row (a row without one keeps walkway speed 0), as the numpy version did."""
+    n = rows.shape[0]
+    ppl = np.zeros((n, 14))
+    walk_any = False
+    for p in range(n):
+        dx = rows[p, 0] - x0
+        dy = rows[p, 1] - y0
+        ppl[p, 0] = c * dx + sn * dy
+        ppl[p, 1] = -sn * dx + c * dy
+        ppl[p, 2] = c * rows[p, 2] + sn * rows[p, 3]
+        ppl[p, 3] = -sn * rows[p, 2] + c * rows[p, 3]
+        ppl[p, 4] = rows[p, 4]
+        if rows[p, 10] > 0.0:
+            walk_any = True
+    if not walk_any:
+        return ppl
+    for p in range(n):
+        dx = rows[p, 5] - x0
+        dy = rows[p, 6] - y0
+        ax = c * dx + sn * dy
+        ay = -sn * dx + c * dy
+        dx = rows[p, 7] - x0
+        dy = rows[p, 8] - y0
+        bx = c * dx + sn * dy
+        by = -sn * dx + c * dy
+        length = math.hypot(bx - ax, by - ay)
+        ok_len = rows[p, 10] > 0.0 and length > 1e-6
+        safe = length if ok_len else 1.0
+        ux = (bx - ax) / safe
+        uy = (by - ay) / safe
+        # np.clip's order and ties (numpy's maximum / minimum return the second of equals, so
+        # a -0.0 becomes 0.0 as before).
+        sp = (ppl[p, 0] - ax) * ux + (ppl[p, 1] - ay) * uy
+        sp = sp if sp > 0.0 else 0.0
+        sp = sp if sp < length else length
+        ppl[p, 5] = ax
+        ppl[p, 6] = ay
+        ppl[p, 7] = ux
+        ppl[p, 8] = uy
+        ppl[p, 9] = length
+        ppl[p, 10] = sp
+        ppl[p, 11] = rows[p, 9]
+        ppl[p, 12] = rows[p, 10] if ok_len else 0.0
+        along = ppl[p, 2] * ux + ppl[p, 3] * uy
+        ppl[p, 13] = (1.0 if along > 0.0 else -1.0) if abs(along) >= WALK_DIRECTION_SPEED else 0.0
+    return ppl
 
 
 @njit(nogil=True, cache=True)

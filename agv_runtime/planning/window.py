@@ -111,7 +111,8 @@ def _widen(dw: np.ndarray, j: np.ndarray, direction: np.ndarray, dj: np.ndarray,
             i = j[e] + direction[e] * o
             if i < 0 or i >= n:
                 continue
-            if d < out[i]:
+            o = out[i]
+            if not (o < d or o != o):  # np.minimum(o, d): the second of equals, NaN kept
                 out[i] = d
     return out
 
