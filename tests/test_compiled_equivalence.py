@@ -160,3 +160,13 @@ def test_people_frame_matches_numpy_bitwise() -> None:
         pose = Pose2D(*rng.uniform(-3, 3, 2), rng.uniform(-3.2, 3.2))
         got = _people_frame(rows, pose, math.cos(pose.theta), math.sin(pose.theta))
         assert got.tobytes() == _people_ref(rows, pose).tobytes()
+
+
+def test_scalar_clip_follows_numpy_scalar_rules() -> None:
+    from agv_runtime.planning.motion import _clip
+
+    values = [-0.0, 0.0, 1.0, -1.0, math.nan, math.inf, -math.inf, 0.5, 2.0, 1e-300, -1e-300]
+    bounds = [(0.0, 1.0), (-1.0, 1.0), (0.0, 0.0), (0.0, math.inf), (-0.0, 0.0), (0.0, -0.0)]
+    for v in values:
+        for lo, hi in bounds:
+            assert np.float64(_clip(v, lo, hi)).tobytes() == np.float64(np.clip(v, lo, hi)).tobytes()

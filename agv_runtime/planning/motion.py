@@ -708,8 +708,8 @@ class MotionSelector:
     def select(self, inp: MotionInputs) -> MotionChoice:
         """The best admissible candidate (the paper's command among them), or the escape."""
         cap = min(self.v_max, inp.v_cap)
-        nom_v = float(np.clip(inp.nominal.v, 0.0, cap))
-        nom_w = float(np.clip(inp.nominal.omega, -self.omega_max, self.omega_max))
+        nom_v = _clip(float(inp.nominal.v), 0.0, cap)
+        nom_w = _clip(float(inp.nominal.omega), -self.omega_max, self.omega_max)
         # In arc order (the kernel's groups): forward arcs, the paper's command, standing (stop
         # and turns in place, braking on the current arc), reverse arcs.
         cand_v, cand_w = _candidates(self.fwd_v, self.fwd_kappa, self.turn_w, self.rev_v, self.rev_kappa,
@@ -757,6 +757,12 @@ class MotionSelector:
 
 
 _NO_PEOPLE = np.zeros((0, 14), dtype=np.float64)
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """``float(np.clip(v, lo, hi))`` for one float without numpy's call overhead, with its
+    scalar rules: NaN stays NaN, a bound replaces v only when v is strictly beyond it."""
+    return lo if v < lo else (hi if v > hi else v)
 
 
 @njit(nogil=True, cache=True)
