@@ -118,6 +118,47 @@ def _static_points(ranges: np.ndarray, valid: np.ndarray, beam_angles: np.ndarra
 
 
 @njit(nogil=True, cache=True)
+def _nearest_vertex(path: np.ndarray, lo: int, hi: int, x: float, y: float) -> tuple[int, float]:  # pragma: no cover
+    """(k, distance): the vertex ``lo + k`` of ``path[lo:hi]`` nearest (x, y) by hypot, the first
+    of equals (and the first NaN), as np.argmin."""
+    best = 0
+    bd = math.inf
+    for i in range(lo, hi):
+        d = math.hypot(path[i, 0] - x, path[i, 1] - y)
+        if i == lo or d < bd:
+            best = i - lo
+            bd = d
+        if d != d:
+            return i - lo, d
+    return best, bd
+
+
+@njit(nogil=True, cache=True)
+def _blocked_by(pts: np.ndarray, ahead: np.ndarray, x: float, y: float, has_clear: bool, cx: float, cy: float,
+                keep: float, far: float, radius: float) -> bool:  # pragma: no cover - compiled
+    """:func:`_any_within` of the points farther than ``keep`` (m) from (cx, cy) (all of them
+    when not ``has_clear``) and the path points farther than ``far`` from the robot (x, y):
+    hypot distances, strictly greater, as the numpy masks of :meth:`RobustLayer.path_blocked`."""
+    n = pts.shape[0]
+    sel = np.empty((n, 2))
+    k = 0
+    for p in range(n):
+        if not has_clear or math.hypot(pts[p, 0] - cx, pts[p, 1] - cy) > keep:
+            sel[k, 0] = pts[p, 0]
+            sel[k, 1] = pts[p, 1]
+            k += 1
+    m = ahead.shape[0]
+    path = np.empty((m, 2))
+    q = 0
+    for a in range(m):
+        if math.hypot(ahead[a, 0] - x, ahead[a, 1] - y) > far:
+            path[q, 0] = ahead[a, 0]
+            path[q, 1] = ahead[a, 1]
+            q += 1
+    return _any_within(sel[:k], path[:q], radius)
+
+
+@njit(nogil=True, cache=True)
 def _any_within(pts: np.ndarray, ahead: np.ndarray, radius: float) -> bool:  # pragma: no cover - compiled
     """Whether some point of ``pts`` (N, 2) is nearer than ``radius`` (m, strictly) to some
     point of ``ahead`` (M, 2): what a cKDTree query with ``distance_upper_bound=radius`` finds,
@@ -454,19 +495,20 @@ class RobustLayer:
         held = self._held_points(t)
         if held.shape[0]:
             pts = np.concatenate([pts, held], axis=0)
-        if self._plan_clear_xy is not None and pts.shape[0]:
-            cx, cy = self._plan_clear_xy
-            pts = pts[np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) > self.radius + KEEP_CLEAR]
         if pts.shape[0] == 0:
             return False
-        # Remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its own
-        # spot); path points that only those cells could block are not checked either.
-        far = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR
-        ahead = ahead[far]
-        if ahead.shape[0] == 0:
+        # Cells near where the installed plan was asked from were left out of it (KEEP_CLEAR);
+        # remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its
+        # own spot), so path points that only those cells could block are not checked either.
+        clear = self._plan_clear_xy
+        cx, cy = clear if clear is not None else (0.0, 0.0)
+        if not _blocked_by(np.ascontiguousarray(pts), np.ascontiguousarray(ahead), float(pose.x), float(pose.y),
+                           clear is not None, float(cx), float(cy), self.radius + KEEP_CLEAR,
+                           2.0 * self.radius + KEEP_CLEAR, self.radius):
             return False
-        if not _any_within(np.ascontiguousarray(pts), np.ascontiguousarray(ahead), self.radius):
-            return False
+        if clear is not None:
+            pts = pts[np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) > self.radius + KEEP_CLEAR]
+        ahead = ahead[np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR]
         hold = self.rcfg.blocked_hold_time
         if hold > 0.0:
             # What blocked this path is held for the replans to come: a cell the memory drops soon
@@ -670,11 +712,9 @@ class RobustLayer:
             return math.inf
         lo = self._path_index
         hi = min(path.shape[0], lo + 200)
-        seg = path[lo:hi]
-        d = np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)
-        k = int(np.argmin(d))
+        k, dk = _nearest_vertex(path, lo, hi, float(pose.x), float(pose.y))
         self._path_index = lo + k
-        return float(self._cum[-1] - self._cum[self._path_index] + d[k])
+        return float(self._cum[-1] - self._cum[self._path_index] + dk)
 
     def _path_slice(self, length: float) -> np.ndarray:
         path = self._path
