@@ -18,12 +18,13 @@ import json, sys
 from agv_runtime.config import load_config
 from agv_runtime.control import fields
 from agv_runtime.perception import clustering, tracker
-from agv_runtime.planning import astar, motion, obstacle_memory
+from agv_runtime.planning import astar, motion, obstacle_memory, robust
 from agv_runtime.runtime.warm import warm_up
 warm_up(load_config(None, sys.argv[1:]))
-kernels = {"astar._search": astar._search, "motion._evaluate_kernel": motion._evaluate_kernel,
-           "obstacle_memory._trace": obstacle_memory._trace, "clustering._segment": clustering._segment,
-           "tracker._commit": tracker._commit, "fields._first_hit": fields._first_hit}
+kernels = {"astar._search": astar._search, "motion._evaluate_fused": motion._evaluate_fused,
+           "robust._static_points": robust._static_points, "obstacle_memory._scan_update": obstacle_memory._scan_update,
+           "clustering._segment": clustering._segment, "tracker._commit": tracker._commit,
+           "fields._first_hit": fields._first_hit}
 print(json.dumps({name: len(k.signatures) for name, k in kernels.items()}))
 """
 
@@ -40,5 +41,6 @@ def test_warm_up_readies_the_robust_kernels_and_leaves_the_paper_profile_alone()
     assert all(n >= 1 for n in robust.values()), robust
     # The paper's method alone has no candidate motions to load; the rest runs as in robust.
     paper = probe("planner.profile=paper")
-    assert paper.pop("motion._evaluate_kernel") == 0 and paper.pop("obstacle_memory._trace") == 0, paper
+    robust_only = ("motion._evaluate_fused", "robust._static_points", "obstacle_memory._scan_update")
+    assert all(paper.pop(k) == 0 for k in robust_only), paper
     assert all(n >= 1 for n in paper.values()), paper

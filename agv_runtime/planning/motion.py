@@ -316,6 +316,12 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
     best_n2 = np.full(c, cap2)
     clear = np.empty(c)
     clear_near = np.empty(c)
+    span_l = np.empty(c)
+    span_n = np.empty(c)
+    end_x = np.empty(c)
+    end_y = np.empty(c)
+    near_x = np.empty(c)
+    near_y = np.empty(c)
     for a in range(c):
         u1 = abs(cand_v[a])
         u0 = abs(v0) if directions[a] * v0 > 0.0 else 0.0
@@ -343,6 +349,17 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                 active = True
                 if lengths[a] > maxlen:
                     maxlen = lengths[a]
+        if not straight:
+            # The arc's end points per candidate, once per arc rather than once per point.
+            for a in range(g0, g1):
+                span = lengths[a] * kk
+                span_l[a] = span
+                end_x[a] = r * math.sin(span)
+                end_y[a] = r * (1.0 - math.cos(span))
+                span = nears[a] * kk
+                span_n[a] = span
+                near_x[a] = r * math.sin(span)
+                near_y[a] = r * (1.0 - math.cos(span))
         best_s = math.inf
         if active and n > 0:
             lim = maxlen + cap
@@ -395,26 +412,34 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                         best_s = sc
                 elif rho <= 1e-12 and r < d:
                     best_s = 0.0
+                b2 = band * band
+                need = False
                 if band < cap:
-                    ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
-                    b2 = band * band
+                    # Whether the point is on the swept arc or past its end (the angle below)
+                    # matters only when one of the two distances could improve a candidate.
                     for a in range(g0, g1):
-                        span = lengths[a] * kk
-                        if ang <= span:
+                        if b2 < best_d2[a] or b2 < best_n2[a]:
+                            need = True
+                            break
+                        if min(start2, (x - end_x[a]) ** 2 + (y - end_y[a]) ** 2) < best_d2[a]:
+                            need = True
+                            break
+                        if min(start2, (x - near_x[a]) ** 2 + (y - near_y[a]) ** 2) < best_n2[a]:
+                            need = True
+                            break
+                if need:
+                    ang = (math.atan2(cy, x) + 0.5 * math.pi) % (2.0 * math.pi)
+                    for a in range(g0, g1):
+                        if ang <= span_l[a]:
                             d2 = b2
                         else:
-                            ex = r * math.sin(span)
-                            ey = r * (1.0 - math.cos(span))
-                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                            d2 = min(start2, (x - end_x[a]) ** 2 + (y - end_y[a]) ** 2)
                         if d2 < best_d2[a]:
                             best_d2[a] = d2
-                        span = nears[a] * kk
-                        if ang <= span:
+                        if ang <= span_n[a]:
                             d2 = b2
                         else:
-                            ex = r * math.sin(span)
-                            ey = r * (1.0 - math.cos(span))
-                            d2 = min(start2, (x - ex) ** 2 + (y - ey) ** 2)
+                            d2 = min(start2, (x - near_x[a]) ** 2 + (y - near_y[a]) ** 2)
                         if d2 < best_n2[a]:
                             best_n2[a] = d2
         for a in range(g0, g1):
@@ -425,6 +450,10 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
             else:
                 clear[a] = now_clear
                 clear_near[a] = now_clear
+    # The people term's weight per rollout step (the same for every candidate).
+    weights_t = np.empty(k)
+    for b in range(k):
+        weights_t[b] = math.exp(-times[b] / max(horizon, 1e-6))
     for a in range(c):
         v = cand_v[a]
         w = cand_w[a]
@@ -448,14 +477,25 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
         ex_ = 0.0
         ey_ = 0.0
         eth = 0.0
+        x = y = th = 0.0
+        rx = ry = rth = 0.0
         for b in range(k):
             t = times[b]
             _, s_t = _speed_at(u0, u1, acc, dec, t)
-            s_e = min(s_t, free_s)
-            x, y, th = _arc_at(kappa, direction * s_e)
-            if not moving and w != 0.0:
-                _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
-                th = th + (turned if w > 0.0 else -turned)
+            if jn > 0:
+                rx, ry, rth = _arc_at(kappa, direction * s_t)
+            sampled = (b + 1) % step == 0 and m > 0
+            if final or sampled or b == k - 1:
+                # The braked pose only feeds the goal distance (final), the path samples and the
+                # end pose: elsewhere its trigonometry is skipped (the results are the same).
+                s_e = min(s_t, free_s)
+                if jn > 0 and s_t < free_s:
+                    x, y, th = rx, ry, rth  # not braked yet: the people's pose is the same call
+                else:
+                    x, y, th = _arc_at(kappa, direction * s_e)
+                if not moving and w != 0.0:
+                    _, turned = _speed_at(0.0, abs(w), alpha, alpha, t)
+                    th = th + (turned if w > 0.0 else -turned)
             passed = False
             if final:
                 dc = (x - carrot_x) ** 2 + (y - carrot_y) ** 2
@@ -465,7 +505,7 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                     # Past the goal the robot will have stopped: the rest of the rollout is no
                     # distance from a path that ends there.
                     passed = dc > best_c2 + 1e-12
-            if (b + 1) % step == 0 and m > 0 and not passed:
+            if sampled and not passed:
                 bd = math.inf
                 for q in range(m):
                     dq = (x - path_x[q]) ** 2 + (y - path_y[q]) ** 2
@@ -475,8 +515,7 @@ def _evaluate_kernel(px: np.ndarray, py: np.ndarray, cand_v: np.ndarray, cand_w:
                 path_cnt += 1
             ex_, ey_, eth = x, y, th
             if jn > 0:
-                rx, ry, _ = _arc_at(kappa, direction * s_t)
-                wt = math.exp(-t / max(horizon, 1e-6))
+                wt = weights_t[b]
                 for j in range(jn):
                     qx = ppl[j, 0] + ppl[j, 2] * t
                     qy = ppl[j, 1] + ppl[j, 3] * t
@@ -653,6 +692,14 @@ class MotionSelector:
         else:
             self.rev_kappa = np.zeros(0)
             self.rev_v = np.zeros(0)
+        # The kernel's parameters and weights (see _evaluate_kernel); the carrot distance and the
+        # nominal weight's scale are set per evaluation.
+        self._prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
+                              self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
+                              cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
+                              0.0, self.contact_margin, cfg.stop_margin, cfg.walkway_stop_time], dtype=np.float64)
+        self._weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed,
+                                  cfg.w_people, cfg.w_nominal, cfg.w_reverse], dtype=np.float64)
 
     def margin(self, speed: np.ndarray | float) -> np.ndarray | float:
         """Static clearance kept beyond the robot radius at ``speed`` (m/s)."""
@@ -661,24 +708,17 @@ class MotionSelector:
     def select(self, inp: MotionInputs) -> MotionChoice:
         """The best admissible candidate (the paper's command among them), or the escape."""
         cap = min(self.v_max, inp.v_cap)
-        nom_v = float(np.clip(inp.nominal.v, 0.0, cap))
-        nom_w = float(np.clip(inp.nominal.omega, -self.omega_max, self.omega_max))
+        nom_v = _clip(float(inp.nominal.v), 0.0, cap)
+        nom_w = _clip(float(inp.nominal.omega), -self.omega_max, self.omega_max)
         # In arc order (the kernel's groups): forward arcs, the paper's command, standing (stop
         # and turns in place, braking on the current arc), reverse arcs.
-        fwd_v = np.minimum(self.fwd_v, cap)
-        parts_v = [fwd_v, [nom_v], np.zeros(self.turn_w.size)]
-        parts_w = [self.fwd_kappa * fwd_v, [nom_w], self.turn_w]
-        if inp.allow_reverse and self.rev_v.size:
-            parts_v.append(self.rev_v)
-            parts_w.append(self.rev_kappa * self.rev_v)
-        cand_v = np.concatenate(parts_v)
-        cand_w = np.concatenate(parts_w)
-        nominal = fwd_v.size
+        cand_v, cand_w = _candidates(self.fwd_v, self.fwd_kappa, self.turn_w, self.rev_v, self.rev_kappa,
+                                     bool(inp.allow_reverse), float(cap), nom_v, nom_w)
+        nominal = self.fwd_v.size
         ev = self._evaluate(inp, cand_v, cand_w, nom_v, nom_w)
-        ok, cost = ev.ok, ev.cost
+        idx, admissible = _choose(ev.ok, ev.cost, ev.static_ok, ev.static_t, ev.people_ttc, ev.walk_stop)
         n = cand_v.size
-        if ok.any():
-            idx = int(np.flatnonzero(ok)[np.argmin(cost[ok])])
+        if admissible:
             if idx == nominal:
                 kind = "nominal"
             elif cand_v[idx] < 0.0:
@@ -688,14 +728,9 @@ class MotionSelector:
             else:
                 kind = "candidate"
         else:
-            # Nothing admissible: the motion whose first trouble is latest, then the cheapest.
-            trouble = np.minimum(np.minimum(np.where(ev.static_ok, math.inf, ev.static_t), ev.people_ttc),
-                                 ev.walk_stop)
-            pool = np.flatnonzero(trouble >= trouble.max() - 1e-9)
-            idx = int(pool[np.argmin(cost[pool])])
             kind = "escape"
-        return MotionChoice(VelocityCommand(float(cand_v[idx]), float(cand_w[idx])), kind, int(ok.sum()), n,
-                            float(ev.contact[idx]), float(ev.people_ttc[idx]), float(cost[idx]))
+        return MotionChoice(VelocityCommand(float(cand_v[idx]), float(cand_w[idx])), kind, admissible, n,
+                            float(ev.contact[idx]), float(ev.people_ttc[idx]), float(ev.cost[idx]))
 
     def evaluate(self, inp: MotionInputs, command: VelocityCommand) -> MotionChoice:
         """The checks for one given command (e.g. a recovery behaviour); admissible is 1 or 0."""
@@ -710,105 +745,277 @@ class MotionSelector:
         cfg = self.cfg
         pose = inp.pose
         c, sn = math.cos(pose.theta), math.sin(pose.theta)
-
-        def to_robot(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            dx, dy = xy[:, 0] - pose.x, xy[:, 1] - pose.y
-            return c * dx + sn * dy, -sn * dx + c * dy
-
-        pts = np.asarray(inp.points_xy, dtype=np.float64).reshape(-1, 2)
-        px, py = to_robot(pts)
-        order = np.argsort(px * px + py * py, kind="stable")
-        px, py = np.ascontiguousarray(px[order]), np.ascontiguousarray(py[order])
-        path = np.asarray(inp.path_xy, dtype=np.float64).reshape(-1, 2)
-        carrot_d = float(inp.carrot_distance)
-        if path.shape[0]:
-            seg = np.hypot(*np.diff(path, axis=0).T) if path.shape[0] > 1 else np.zeros(0)
-            cum = np.concatenate([[0.0], np.cumsum(seg)])
-            final = bool(carrot_d >= cum[-1])
-            spacing = float(cum[-1]) / seg.size if seg.size else 0.1
-            step = max(1, int(round(0.1 / max(spacing, 1e-3))))
-            sub = path[::step]
-            sub_cum = cum[::step]
-            if not final and sub_cum[-1] < cum[-1]:
-                sub = np.vstack([sub, path[-1:]])
-                sub_cum = np.append(sub_cum, cum[-1])
-        else:
-            cum = np.zeros(1)
-            final = True
-            sub = np.array([[pose.x, pose.y]])
-            sub_cum = np.zeros(1)
-        sx, sy = to_robot(sub)
-        sx, sy = np.ascontiguousarray(sx), np.ascontiguousarray(sy)
-        # The carrot: the farthest path point within carrot_distance that the robot can drive to
-        # in a straight line (as the paper's switching takes the farthest key point in sight), so
-        # the cost never lures the robot across a corner the path goes round.
-        last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
-        last = min(max(last, 0), sub.shape[0] - 1)
-        q = _visible_index(px, py, sx, sy, last, self.radius + self.contact_margin)
-        if q < last:
-            q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
-            final = False
-            carrot_d = max(float(sub_cum[q]), MIN_CARROT)
-            cx, cy = float(sx[q]), float(sy[q])
-        elif path.shape[0]:
-            (cx,), (cy,) = to_robot(np.array([_point_at(path, cum, carrot_d)]))
-        else:
-            cx, cy = 0.0, 0.0
         rows = people_rows(inp.people)
-        ppl = np.zeros((rows.shape[0], 14), dtype=np.float64)
-        if rows.shape[0]:
-            qx, qy = to_robot(rows[:, :2])
-            ppl[:, 0], ppl[:, 1] = qx, qy
-            ppl[:, 2] = c * rows[:, 2] + sn * rows[:, 3]
-            ppl[:, 3] = -sn * rows[:, 2] + c * rows[:, 3]
-            ppl[:, 4] = rows[:, 4]
-            walk = rows[:, 10] > 0.0
-            if walk.any():
-                ax, ay = to_robot(rows[:, 5:7])
-                bx, by = to_robot(rows[:, 7:9])
-                length = np.hypot(bx - ax, by - ay)
-                ok_len = walk & (length > 1e-6)
-                safe = np.where(ok_len, length, 1.0)
-                ux, uy = (bx - ax) / safe, (by - ay) / safe
-                sp = np.clip((qx - ax) * ux + (qy - ay) * uy, 0.0, length)
-                ppl[:, 5], ppl[:, 6], ppl[:, 7], ppl[:, 8] = ax, ay, ux, uy
-                ppl[:, 9], ppl[:, 10], ppl[:, 11] = length, sp, rows[:, 9]
-                ppl[:, 12] = np.where(ok_len, rows[:, 10], 0.0)
-                along = ppl[:, 2] * ux + ppl[:, 3] * uy
-                ppl[:, 13] = np.where(np.abs(along) >= WALK_DIRECTION_SPEED, np.sign(along), 0.0)
-        prm = np.array([self.radius, cfg.margin_min, cfg.margin_per_speed, self.acc_max, cfg.brake_decel,
-                        self.alpha_max, cfg.reaction_time, cfg.clearance_soft, CREEP_SPEED, NEAR_EXTRA,
-                        cfg.people_margin, cfg.people_growth, self.v_max, self.omega_max, cfg.horizon,
-                        carrot_d, self.contact_margin, cfg.stop_margin, cfg.walkway_stop_time])
-        weights = np.array([cfg.w_carrot, cfg.w_path, cfg.w_heading, cfg.w_clearance, cfg.w_speed, cfg.w_people,
-                            cfg.w_nominal * inp.nominal_weight, cfg.w_reverse])
-        # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
-        # same arc form one group (the kernel works out each point's geometry once per arc).
-        v0 = float(inp.v0)
-        k0 = float(inp.omega0) / v0 if abs(v0) > 1e-3 else 0.0
-        moving = cand_v != 0.0
-        kappas = np.where(moving, cand_w / np.where(moving, cand_v, 1.0), k0)
-        directions = np.where(cand_v < 0.0, -1.0, np.where(moving, 1.0, 1.0 if v0 >= 0.0 else -1.0))
-        change = (kappas[1:] != kappas[:-1]) | (directions[1:] != directions[:-1])
-        groups = np.concatenate([[0], np.flatnonzero(change) + 1, [cand_v.size]]).astype(np.int64)
-        static_ok, static_t, contact, people_ttc, walk_stop, cost = _evaluate_kernel(
-            px, py, np.ascontiguousarray(cand_v, dtype=np.float64), np.ascontiguousarray(cand_w, dtype=np.float64),
-            np.ascontiguousarray(kappas), np.ascontiguousarray(directions), groups, v0, self.times, prm,
-            np.ascontiguousarray(sx), np.ascontiguousarray(sy), float(cx), float(cy), final,
-            np.ascontiguousarray(ppl), weights, float(nom_v), float(nom_w))
-        ok = static_ok & (people_ttc > cfg.people_hard_time) & ~np.isfinite(walk_stop)
+        ppl = _people_frame(rows, pose, c, sn) if rows.shape[0] else _NO_PEOPLE
+        ok, cost, static_ok, static_t, contact, people_ttc, walk_stop = _evaluate_fused(
+            _xy_array(inp.points_xy), float(pose.x), float(pose.y), c, sn, _xy_array(inp.path_xy),
+            float(inp.carrot_distance), np.ascontiguousarray(cand_v, dtype=np.float64),
+            np.ascontiguousarray(cand_w, dtype=np.float64), float(inp.v0), float(inp.omega0), self.times, self._prm,
+            self.radius + self.contact_margin, ppl, self._weights, float(inp.nominal_weight), float(nom_v),
+            float(nom_w), float(cfg.people_hard_time))
         return _Evaluation(ok, cost, static_ok, static_t, contact, people_ttc, walk_stop)
 
 
-def _point_at(path: np.ndarray, cum: np.ndarray, s: float) -> tuple[float, float]:
-    """The point at arc length ``s`` (m) along ``path`` (clipped to its ends)."""
-    if path.shape[0] == 1 or s >= cum[-1]:
-        return float(path[-1, 0]), float(path[-1, 1])
-    k = int(np.searchsorted(cum, s, side="right")) - 1
-    k = min(max(k, 0), path.shape[0] - 2)
-    span = cum[k + 1] - cum[k]
-    f = (s - cum[k]) / span if span > 0 else 0.0
-    return float(path[k, 0] + f * (path[k + 1, 0] - path[k, 0])), float(path[k, 1] + f * (path[k + 1, 1] - path[k, 1]))
+_NO_PEOPLE = np.zeros((0, 14), dtype=np.float64)
+
+
+def _clip(v: float, lo: float, hi: float) -> float:
+    """``float(np.clip(v, lo, hi))`` for one float without numpy's call overhead, with its
+    scalar rules: NaN stays NaN, a bound replaces v only when v is strictly beyond it."""
+    return lo if v < lo else (hi if v > hi else v)
+
+
+@njit(nogil=True, cache=True)
+def _candidates(fwd_v: np.ndarray, fwd_kappa: np.ndarray, turn_w: np.ndarray, rev_v: np.ndarray,
+                rev_kappa: np.ndarray, allow_reverse: bool, cap: float, nom_v: float,
+                nom_w: float) -> tuple[np.ndarray, np.ndarray]:  # pragma: no cover - compiled
+    """(v, omega) of every candidate, in arc order: the forward arcs at their speeds capped at
+    ``cap`` (m/s), the paper's command, standing (stop and turns in place), then the reverse
+    arcs when allowed."""
+    nf = fwd_v.shape[0]
+    nt = turn_w.shape[0]
+    nr = rev_v.shape[0] if allow_reverse else 0
+    n = nf + 1 + nt + nr
+    v = np.empty(n)
+    w = np.empty(n)
+    for a in range(nf):
+        u = min(fwd_v[a], cap)
+        v[a] = u
+        w[a] = fwd_kappa[a] * u
+    v[nf] = nom_v
+    w[nf] = nom_w
+    for a in range(nt):
+        v[nf + 1 + a] = 0.0
+        w[nf + 1 + a] = turn_w[a]
+    for a in range(nr):
+        v[nf + 1 + nt + a] = rev_v[a]
+        w[nf + 1 + nt + a] = rev_kappa[a] * rev_v[a]
+    return v, w
+
+
+@njit(nogil=True, cache=True)
+def _first_min(cost: np.ndarray, pick: np.ndarray) -> int:  # pragma: no cover - compiled
+    """The index with the least cost among ``pick`` (bool per candidate), the first of equals
+    (and the first NaN, as numpy's argmin); -1 when nothing is picked."""
+    best = -1
+    bv = 0.0
+    for a in range(cost.shape[0]):
+        if not pick[a]:
+            continue
+        v = cost[a]
+        if best < 0 or v < bv:
+            best = a
+            bv = v
+        if math.isnan(v):
+            return a
+    return best
+
+
+@njit(nogil=True, cache=True)
+def _choose(ok: np.ndarray, cost: np.ndarray, static_ok: np.ndarray, static_t: np.ndarray, people_ttc: np.ndarray,
+            walk_stop: np.ndarray) -> tuple[int, int]:  # pragma: no cover - compiled
+    """(chosen candidate, how many are admissible): the cheapest admissible one; with none, the
+    motion whose first trouble (static contact, a person, a walkway where it stops) is latest,
+    then the cheapest of those."""
+    n = ok.shape[0]
+    count = 0
+    for a in range(n):
+        count += ok[a]
+    if count:
+        return _first_min(cost, ok), count
+    trouble = np.empty(n)
+    for a in range(n):
+        t = math.inf if static_ok[a] else static_t[a]
+        trouble[a] = min(min(t, people_ttc[a]), walk_stop[a])
+    top = trouble.max()
+    return _first_min(cost, trouble >= top - 1e-9), 0
+
+
+def _xy_array(xy: Any) -> np.ndarray:
+    """``xy`` as a C-contiguous (N, 2) float64 array (no copy when it already is one)."""
+    return np.ascontiguousarray(np.asarray(xy, dtype=np.float64).reshape(-1, 2))
+
+
+def _people_frame(rows: np.ndarray, pose: Pose2D, c: float, sn: float) -> np.ndarray:
+    """The kernel's (J, 14) people rows (see :func:`_evaluate_kernel`) in the robot frame at
+    ``pose`` (``c``, ``sn``: cos and sin of its heading) from (J, 11) map-frame rows."""
+    return _people_rows_robot(np.ascontiguousarray(rows, dtype=np.float64), float(pose.x), float(pose.y), c, sn)
+
+
+@njit(nogil=True, cache=True)
+def _people_rows_robot(rows: np.ndarray, x0: float, y0: float, c: float,
+                       sn: float) -> np.ndarray:  # pragma: no cover - compiled
+    """See :func:`_people_frame`. When any row has a walkway, the walkway columns are filled
+    for every row (a row without one keeps walkway speed 0), as the numpy version did."""
+    n = rows.shape[0]
+    ppl = np.zeros((n, 14))
+    walk_any = False
+    for p in range(n):
+        dx = rows[p, 0] - x0
+        dy = rows[p, 1] - y0
+        ppl[p, 0] = c * dx + sn * dy
+        ppl[p, 1] = -sn * dx + c * dy
+        ppl[p, 2] = c * rows[p, 2] + sn * rows[p, 3]
+        ppl[p, 3] = -sn * rows[p, 2] + c * rows[p, 3]
+        ppl[p, 4] = rows[p, 4]
+        if rows[p, 10] > 0.0:
+            walk_any = True
+    if not walk_any:
+        return ppl
+    for p in range(n):
+        dx = rows[p, 5] - x0
+        dy = rows[p, 6] - y0
+        ax = c * dx + sn * dy
+        ay = -sn * dx + c * dy
+        dx = rows[p, 7] - x0
+        dy = rows[p, 8] - y0
+        bx = c * dx + sn * dy
+        by = -sn * dx + c * dy
+        length = math.hypot(bx - ax, by - ay)
+        ok_len = rows[p, 10] > 0.0 and length > 1e-6
+        safe = length if ok_len else 1.0
+        ux = (bx - ax) / safe
+        uy = (by - ay) / safe
+        # np.clip's order and ties (numpy's maximum / minimum return the second of equals, so
+        # a -0.0 becomes 0.0 as before).
+        sp = (ppl[p, 0] - ax) * ux + (ppl[p, 1] - ay) * uy
+        sp = sp if sp > 0.0 else 0.0
+        sp = sp if sp < length else length
+        ppl[p, 5] = ax
+        ppl[p, 6] = ay
+        ppl[p, 7] = ux
+        ppl[p, 8] = uy
+        ppl[p, 9] = length
+        ppl[p, 10] = sp
+        ppl[p, 11] = rows[p, 9]
+        ppl[p, 12] = rows[p, 10] if ok_len else 0.0
+        along = ppl[p, 2] * ux + ppl[p, 3] * uy
+        ppl[p, 13] = (1.0 if along > 0.0 else -1.0) if abs(along) >= WALK_DIRECTION_SPEED else 0.0
+    return ppl
+
+
+@njit(nogil=True, cache=True)
+def _evaluate_fused(pts: np.ndarray, x0: float, y0: float, c: float, sn: float, path: np.ndarray, carrot_d: float,
+                    cand_v: np.ndarray, cand_w: np.ndarray, v0: float, omega0: float, times: np.ndarray,
+                    prm_base: np.ndarray, reach: float, ppl: np.ndarray, weights_base: np.ndarray,
+                    nominal_weight: float, nom_v: float, nom_w: float,
+                    hard_time: float) -> tuple[np.ndarray, ...]:  # pragma: no cover - compiled
+    """:meth:`MotionSelector._evaluate` in one compiled call: the robot-frame points (sorted by
+    distance, stably), the thinned path and its carrot, the candidates' arcs and groups, then
+    :func:`_evaluate_kernel`. ``pts``, ``path``: map frame (N, 2); (x0, y0) the robot, (c, sn)
+    cos and sin of its heading; ``prm_base``: the kernel's parameters with any carrot distance
+    (set here); ``weights_base``: its weights with the unscaled nominal weight; ``reach`` (m):
+    the disk :func:`_visible_index` drives. The arithmetic is the numpy version's, operation
+    for operation (a command must not change in its last bit). Returns (ok, cost, static_ok,
+    static_t, contact, people_ttc, walk_stop)."""
+    n = pts.shape[0]
+    px = np.empty(n)
+    py = np.empty(n)
+    key = np.empty(n)
+    for p in range(n):
+        dx = pts[p, 0] - x0
+        dy = pts[p, 1] - y0
+        rx = c * dx + sn * dy
+        ry = -sn * dx + c * dy
+        px[p] = rx
+        py[p] = ry
+        key[p] = rx * rx + ry * ry
+    order = np.argsort(key, kind="mergesort")
+    px = px[order]
+    py = py[order]
+    m = path.shape[0]
+    if m:
+        cum = np.empty(m)
+        cum[0] = 0.0
+        for i in range(m - 1):
+            cum[i + 1] = cum[i] + math.hypot(path[i + 1, 0] - path[i, 0], path[i + 1, 1] - path[i, 1])
+        final = carrot_d >= cum[m - 1]
+        spacing = cum[m - 1] / (m - 1) if m > 1 else 0.1
+        step = max(1, int(np.rint(0.1 / max(spacing, 1e-3))))
+        ns = (m + step - 1) // step
+        extra = (not final) and cum[(ns - 1) * step] < cum[m - 1]
+        cnt = ns + 1 if extra else ns
+        sub_x = np.empty(cnt)
+        sub_y = np.empty(cnt)
+        sub_cum = np.empty(cnt)
+        for i in range(ns):
+            sub_x[i] = path[i * step, 0]
+            sub_y[i] = path[i * step, 1]
+            sub_cum[i] = cum[i * step]
+        if extra:
+            sub_x[ns] = path[m - 1, 0]
+            sub_y[ns] = path[m - 1, 1]
+            sub_cum[ns] = cum[m - 1]
+    else:
+        cum = np.zeros(1)
+        final = True
+        cnt = 1
+        sub_x = np.full(1, x0)
+        sub_y = np.full(1, y0)
+        sub_cum = np.zeros(1)
+    sx = np.empty(cnt)
+    sy = np.empty(cnt)
+    for i in range(cnt):
+        dx = sub_x[i] - x0
+        dy = sub_y[i] - y0
+        sx[i] = c * dx + sn * dy
+        sy[i] = -sn * dx + c * dy
+    last = int(np.searchsorted(sub_cum, carrot_d, side="right")) - 1
+    last = min(max(last, 0), cnt - 1)
+    q = _visible_index(px, py, sx, sy, last, reach)
+    if q < last:
+        q = max(q, min(int(np.searchsorted(sub_cum, MIN_CARROT, side="left")), last))
+        final = False
+        carrot_d = max(sub_cum[q], MIN_CARROT)
+        cx, cy = sx[q], sy[q]
+    elif m:
+        if m == 1 or carrot_d >= cum[m - 1]:
+            tx, ty = path[m - 1, 0], path[m - 1, 1]
+        else:
+            k = int(np.searchsorted(cum, carrot_d, side="right")) - 1
+            k = min(max(k, 0), m - 2)
+            span = cum[k + 1] - cum[k]
+            f = (carrot_d - cum[k]) / span if span > 0 else 0.0
+            tx = path[k, 0] + f * (path[k + 1, 0] - path[k, 0])
+            ty = path[k, 1] + f * (path[k + 1, 1] - path[k, 1])
+        dx = tx - x0
+        dy = ty - y0
+        cx = c * dx + sn * dy
+        cy = -sn * dx + c * dy
+    else:
+        cx, cy = 0.0, 0.0
+    prm = prm_base.copy()
+    prm[15] = carrot_d
+    weights = weights_base.copy()
+    weights[6] = weights_base[6] * nominal_weight
+    # Arc of every candidate; standing ones brake along the current arc. Neighbours on the
+    # same arc form one group (the kernel works out each point's geometry once per arc).
+    na = cand_v.shape[0]
+    k0 = omega0 / v0 if abs(v0) > 1e-3 else 0.0
+    kappas = np.empty(na)
+    directions = np.empty(na)
+    for a in range(na):
+        moving = cand_v[a] != 0.0
+        kappas[a] = cand_w[a] / cand_v[a] if moving else k0
+        if cand_v[a] < 0.0:
+            directions[a] = -1.0
+        elif moving:
+            directions[a] = 1.0
+        else:
+            directions[a] = 1.0 if v0 >= 0.0 else -1.0
+    groups_l = [0]
+    for a in range(1, na):
+        if kappas[a] != kappas[a - 1] or directions[a] != directions[a - 1]:
+            groups_l.append(a)
+    groups_l.append(na)
+    groups = np.array(groups_l, dtype=np.int64)
+    static_ok, static_t, contact, people_ttc, walk_stop, cost = _evaluate_kernel(
+        px, py, cand_v, cand_w, kappas, directions, groups, v0, times, prm, sx, sy, cx, cy, final, ppl, weights,
+        nom_v, nom_w)
+    ok = np.empty(na, dtype=np.bool_)
+    for a in range(na):
+        ok[a] = static_ok[a] and people_ttc[a] > hard_time and not math.isfinite(walk_stop[a])
+    return ok, cost, static_ok, static_t, contact, people_ttc, walk_stop
 
 
 PEOPLE_COLUMNS = 11

@@ -25,15 +25,18 @@ from dataclasses import dataclass
 from typing import Any, Optional
 
 import numpy as np
+from numba import njit
 from scipy.spatial import cKDTree
 
 from agv_runtime.planning.grid_map import GridMap
 from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelector, people_rows
+from agv_runtime.planning.obstacle_memory import points_within
 from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
 from agv_runtime.planning.velocity import goal_braking_speed
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 _EMPTY = np.zeros((0, 2), dtype=np.float64)
+_NO_BEAMS = np.zeros(0, dtype=np.bool_)
 # Path ahead (m) checked against the memory, and given to the motion layer.
 PATH_CHECK_AHEAD = 6.0
 PATH_LOCAL_AHEAD = 4.0
@@ -76,6 +79,115 @@ def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np
     cos = np.abs(dx * tx + dy * ty) / np.maximum(norm, 1e-9)
     along: np.ndarray = (norm > 1e-9) & (cos >= ALONG_COS)
     return along
+
+
+@njit(nogil=True, cache=True)
+def _static_points(ranges: np.ndarray, valid: np.ndarray, beam_angles: np.ndarray, range_min: float,
+                   angle_min: float, angle_inc: float, moving: np.ndarray, use_moving: bool, x: float, y: float,
+                   theta: float, cand: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                   bearing: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """:meth:`RobustLayer.static_points` after the bearings: the scan's returns nearer than
+    STATIC_REACH (map frame; beams of ``moving`` left out when ``use_moving``), then the
+    candidates ``cand`` (M, 2; offsets ``dx, dy`` from the robot, map-frame ``bearing`` rad)
+    that the scan does not see, in order: a candidate is seen when the beam nearest its bearing
+    is valid and reaches to within 0.1 m of it (the scan's own returns already say what is
+    there). The arithmetic is the former numpy version's, per element."""
+    n = ranges.shape[0]
+    m = cand.shape[0]
+    out = np.empty((n + m, 2))
+    p = 0
+    for k in range(n):
+        r = ranges[k]
+        if valid[k] and r >= range_min and r < STATIC_REACH and not (use_moving and moving[k]):
+            a = beam_angles[k] + theta
+            out[p, 0] = x + r * math.cos(a)
+            out[p, 1] = y + r * math.sin(a)
+            p += 1
+    two_pi = 2.0 * math.pi
+    for q in range(m):
+        d = math.hypot(dx[q], dy[q])
+        b = bearing[q] - theta
+        b = (b + math.pi) % two_pi - math.pi
+        k = int(np.rint((b - angle_min) / angle_inc))
+        seen = 0 <= k < n and valid[k] and ranges[k] >= d - 0.1
+        if not seen:
+            out[p, 0] = cand[q, 0]
+            out[p, 1] = cand[q, 1]
+            p += 1
+    return out[:p].copy()
+
+
+@njit(nogil=True, cache=True)
+def _nearest_vertex(path: np.ndarray, lo: int, hi: int, x: float, y: float) -> tuple[int, float]:  # pragma: no cover
+    """(k, distance): the vertex ``lo + k`` of ``path[lo:hi]`` nearest (x, y) by hypot, the first
+    of equals (and the first NaN), as np.argmin."""
+    best = 0
+    bd = math.inf
+    for i in range(lo, hi):
+        d = math.hypot(path[i, 0] - x, path[i, 1] - y)
+        if i == lo or d < bd:
+            best = i - lo
+            bd = d
+        if d != d:
+            return i - lo, d
+    return best, bd
+
+
+@njit(nogil=True, cache=True)
+def _blocked_by(pts: np.ndarray, ahead: np.ndarray, x: float, y: float, has_clear: bool, cx: float, cy: float,
+                keep: float, far: float, radius: float) -> bool:  # pragma: no cover - compiled
+    """:func:`_any_within` of the points farther than ``keep`` (m) from (cx, cy) (all of them
+    when not ``has_clear``) and the path points farther than ``far`` from the robot (x, y):
+    hypot distances, strictly greater, as the numpy masks of :meth:`RobustLayer.path_blocked`."""
+    n = pts.shape[0]
+    sel = np.empty((n, 2))
+    k = 0
+    for p in range(n):
+        if not has_clear or math.hypot(pts[p, 0] - cx, pts[p, 1] - cy) > keep:
+            sel[k, 0] = pts[p, 0]
+            sel[k, 1] = pts[p, 1]
+            k += 1
+    m = ahead.shape[0]
+    path = np.empty((m, 2))
+    q = 0
+    for a in range(m):
+        if math.hypot(ahead[a, 0] - x, ahead[a, 1] - y) > far:
+            path[q, 0] = ahead[a, 0]
+            path[q, 1] = ahead[a, 1]
+            q += 1
+    return _any_within(sel[:k], path[:q], radius)
+
+
+@njit(nogil=True, cache=True)
+def _any_within(pts: np.ndarray, ahead: np.ndarray, radius: float) -> bool:  # pragma: no cover - compiled
+    """Whether some point of ``pts`` (N, 2) is nearer than ``radius`` (m, strictly) to some
+    point of ``ahead`` (M, 2): what a cKDTree query with ``distance_upper_bound=radius`` finds,
+    with its arithmetic (squared distance dx^2 + dy^2 against radius^2), without building a tree
+    every period. Points outside the bounding box of ``ahead`` grown by the radius (and a
+    micrometre, so rounding never rejects a hit) are skipped before any pair is compared."""
+    m = ahead.shape[0]
+    if m == 0 or pts.shape[0] == 0:
+        return False
+    lo_x = hi_x = ahead[0, 0]
+    lo_y = hi_y = ahead[0, 1]
+    for a in range(1, m):
+        lo_x = min(lo_x, ahead[a, 0])
+        hi_x = max(hi_x, ahead[a, 0])
+        lo_y = min(lo_y, ahead[a, 1])
+        hi_y = max(hi_y, ahead[a, 1])
+    grow = radius + 1e-6
+    r2 = radius * radius
+    for p in range(pts.shape[0]):
+        x = pts[p, 0]
+        y = pts[p, 1]
+        if x < lo_x - grow or x > hi_x + grow or y < lo_y - grow or y > hi_y + grow:
+            continue
+        for a in range(m):
+            dx = x - ahead[a, 0]
+            dy = y - ahead[a, 1]
+            if dx * dx + dy * dy < r2:
+                return True
+    return False
 
 
 def _point_segment_distance(pts: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -145,6 +257,8 @@ class _FaceIndex:
         tx = np.floor((x - grid.origin_x) / self.TILE).astype(np.int64)
         ty = np.floor((y - grid.origin_y) / self.TILE).astype(np.int64)
         self.tiles: dict[tuple[int, int], np.ndarray] = {}
+        self._span: tuple[int, int, int, int] = (0, -1, 0, -1)  # tile range of _gathered
+        self._gathered = _EMPTY
         if x.size:
             key = tx * 100003 + ty
             order = np.argsort(key, kind="stable")
@@ -160,11 +274,17 @@ class _FaceIndex:
         ox, oy = self.origin
         t0x, t1x = int(math.floor((x - radius - ox) / self.TILE)), int(math.floor((x + radius - ox) / self.TILE))
         t0y, t1y = int(math.floor((y - radius - oy) / self.TILE)), int(math.floor((y + radius - oy) / self.TILE))
-        parts = [self.tiles[(i, j)] for i in range(t0x, t1x + 1) for j in range(t0y, t1y + 1) if (i, j) in self.tiles]
-        if not parts:
+        span = (t0x, t1x, t0y, t1y)
+        if span != self._span:
+            # The robot stays within the same tiles for many periods: gather them only on a change.
+            parts = [self.tiles[(i, j)] for i in range(t0x, t1x + 1) for j in range(t0y, t1y + 1)
+                     if (i, j) in self.tiles]
+            self._span = span
+            self._gathered = (np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]) if parts else _EMPTY
+        pts = self._gathered
+        if pts.shape[0] == 0:
             return _EMPTY
-        pts = np.concatenate(parts, axis=0) if len(parts) > 1 else parts[0]
-        return pts[(pts[:, 0] - x) ** 2 + (pts[:, 1] - y) ** 2 <= radius * radius]
+        return points_within(pts, float(x), float(y), float(radius))
 
 
 class RobustLayer:
@@ -375,20 +495,20 @@ class RobustLayer:
         held = self._held_points(t)
         if held.shape[0]:
             pts = np.concatenate([pts, held], axis=0)
-        if self._plan_clear_xy is not None and pts.shape[0]:
-            cx, cy = self._plan_clear_xy
-            pts = pts[np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) > self.radius + KEEP_CLEAR]
         if pts.shape[0] == 0:
             return False
-        # Remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its own
-        # spot); path points that only those cells could block are not checked either.
-        far = np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR
-        ahead = ahead[far]
-        if ahead.shape[0] == 0:
+        # Cells near where the installed plan was asked from were left out of it (KEEP_CLEAR);
+        # remembered cells within radius + KEEP_CLEAR of the robot are left out of replans (its
+        # own spot), so path points that only those cells could block are not checked either.
+        clear = self._plan_clear_xy
+        cx, cy = clear if clear is not None else (0.0, 0.0)
+        if not _blocked_by(np.ascontiguousarray(pts), np.ascontiguousarray(ahead), float(pose.x), float(pose.y),
+                           clear is not None, float(cx), float(cy), self.radius + KEEP_CLEAR,
+                           2.0 * self.radius + KEEP_CLEAR, self.radius):
             return False
-        d, _ = cKDTree(pts).query(ahead, distance_upper_bound=self.radius)
-        if not np.isfinite(d).any():
-            return False
+        if clear is not None:
+            pts = pts[np.hypot(pts[:, 0] - cx, pts[:, 1] - cy) > self.radius + KEEP_CLEAR]
+        ahead = ahead[np.hypot(ahead[:, 0] - pose.x, ahead[:, 1] - pose.y) > 2.0 * self.radius + KEEP_CLEAR]
         hold = self.rcfg.blocked_hold_time
         if hold > 0.0:
             # What blocked this path is held for the replans to come: a cell the memory drops soon
@@ -570,33 +690,17 @@ class RobustLayer:
     def static_points(self, scan: Scan, pose: Pose2D, moving_beams: Optional[np.ndarray]) -> np.ndarray:
         """(P, 2) map-frame static obstacle points near the robot: the scan's returns (people's
         beams left out), and memory cells and map faces the scan does not see right now."""
-        ok = scan.valid & (scan.ranges >= scan.range_min) & (scan.ranges < STATIC_REACH)
-        if moving_beams is not None:
-            ok &= ~np.asarray(moving_beams, dtype=bool)
-        a = scan.angles[ok] + pose.theta
-        r = scan.ranges[ok]
-        parts = [np.stack([pose.x + r * np.cos(a), pose.y + r * np.sin(a)], axis=1)]
         unseen = [self._faces_near(pose, STATIC_REACH * 0.75)]
         if self.memory is not None:
             unseen.append(self.memory.points_near(pose.x, pose.y, self.cfg.planner.memory.local_radius))
         cand = np.concatenate(unseen, axis=0)
-        if cand.shape[0]:
-            parts.append(cand[~self._seen_by(scan, pose, cand)])
-        return np.concatenate(parts, axis=0)
-
-    @staticmethod
-    def _seen_by(scan: Scan, pose: Pose2D, pts: np.ndarray) -> np.ndarray:
-        """bool per point: the scan looks at it and its beam reaches (about) that far, so the
-        scan's own returns already say what is there."""
-        dx, dy = pts[:, 0] - pose.x, pts[:, 1] - pose.y
-        d = np.hypot(dx, dy)
-        b = np.arctan2(dy, dx) - pose.theta
-        b = (b + math.pi) % (2.0 * math.pi) - math.pi
-        k = np.rint((b - scan.angle_min) / scan.angle_increment).astype(np.int64)
-        inside = (k >= 0) & (k < scan.count)
-        kk = np.clip(k, 0, scan.count - 1)
-        seen: np.ndarray = inside & scan.valid[kk] & (scan.ranges[kk] >= d - 0.1)
-        return seen
+        # The bearings stay numpy's arctan2 (numba's math.atan2 can differ in the last bit).
+        dx, dy = cand[:, 0] - pose.x, cand[:, 1] - pose.y
+        bearing = np.arctan2(dy, dx)
+        moving = _NO_BEAMS if moving_beams is None else np.asarray(moving_beams, dtype=bool)
+        return _static_points(scan.ranges, scan.valid, scan.angles, float(scan.range_min), float(scan.angle_min),
+                              float(scan.angle_increment), moving, moving_beams is not None, float(pose.x),
+                              float(pose.y), float(pose.theta), cand, dx, dy, bearing)
 
     def _faces_near(self, pose: Pose2D, radius: float) -> np.ndarray:
         return self._faces.near(pose.x, pose.y, radius)
@@ -608,11 +712,9 @@ class RobustLayer:
             return math.inf
         lo = self._path_index
         hi = min(path.shape[0], lo + 200)
-        seg = path[lo:hi]
-        d = np.hypot(seg[:, 0] - pose.x, seg[:, 1] - pose.y)
-        k = int(np.argmin(d))
+        k, dk = _nearest_vertex(path, lo, hi, float(pose.x), float(pose.y))
         self._path_index = lo + k
-        return float(self._cum[-1] - self._cum[self._path_index] + d[k])
+        return float(self._cum[-1] - self._cum[self._path_index] + dk)
 
     def _path_slice(self, length: float) -> np.ndarray:
         path = self._path
