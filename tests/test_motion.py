@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from agv_runtime.config import load_config
-from agv_runtime.planning.motion import MotionInputs, MotionSelector, _static_checks, arc_poses, speed_profile
+from agv_runtime.planning.motion import MotionInputs, MotionSelector, arc_poses, speed_profile
 from agv_runtime.types import STOP, Pose2D, VelocityCommand
 
 CFG = load_config(None)
@@ -33,31 +33,40 @@ def wall(x0, x1, y, step=0.01):
     return np.stack([xs, np.full(xs.size, y)], axis=1)
 
 
-def test_static_checks_match_a_dense_rollout():
+def test_the_static_contact_matches_a_dense_rollout():
+    # The candidate pass's exact circle-arc contact (the arc length after which the disk of
+    # radius + contact_margin first holds a point) against the arc sampled every 0.5 mm, forward
+    # and reverse; past the rollout's length the pass need not look (it reports later or never).
+    sel = selector()
+    reach = R + CFG.planner.motion.contact_margin
+    mc = CFG.planner.motion
     rng = np.random.default_rng(3)
+    compared = 0
     for _ in range(200):
         pts = rng.uniform(-3.0, 3.0, (40, 2))
         kappa = 0.0 if rng.random() < 0.2 else rng.uniform(-2.0, 2.0)
-        direction = rng.choice([1.0, -1.0])
-        reach, length = rng.uniform(0.2, 0.5), rng.uniform(0.1, 2.0)
-        contact, clear, near = _static_checks(pts[:, 0].copy(), pts[:, 1].copy(), np.array([reach]),
-                                              np.array([kappa]), np.array([direction]), np.array([length]), 10.0,
-                                              np.array([0.5 * length]))
+        v = float(rng.choice([0.3, -0.15]))
+        direction = 1.0 if v > 0.0 else -1.0
+        inp = MotionInputs(Pose2D(0.0, 0.0, 0.0), 0.0, 0.0, pts, np.zeros((0, 5)), straight_path(), 2.5,
+                           VelocityCommand(0.3, 0.0))
+        contact = sel.evaluate(inp, VelocityCommand(v, kappa * v)).static_free
         s = np.linspace(0.0, 8.0, 16001)
         x, y, _ = arc_poses(0.0, 0.0, 0.0, np.array([kappa]), direction * s[None, :])
         d = np.hypot(x[0][:, None] - pts[:, 0], y[0][:, None] - pts[:, 1])
         near_now = np.hypot(pts[:, 0], pts[:, 1])
+        # A point already nearer than the reach only counts once the disk comes 5 mm closer.
         eff = np.minimum(reach, np.maximum(near_now - 0.005, 0.0))
         inside = (d < eff[None, :]).any(axis=1)
         expect = s[np.argmax(inside)] if inside.any() else math.inf
         if kappa != 0.0 and expect > 2.0 * math.pi / abs(kappa):
             expect = math.inf  # one turn at most
-        if math.isinf(expect):
-            assert contact[0] > 7.99
+        _, length = speed_profile(0.0, abs(v), CFG.robot.acc_max, mc.brake_decel, np.array([mc.horizon]))
+        if expect <= float(length[0]):
+            assert contact == pytest.approx(expect, abs=2e-3)
+            compared += 1
         else:
-            assert contact[0] == pytest.approx(expect, abs=2e-3)
-        assert clear[0] == pytest.approx(d[s <= length].min(), abs=2e-3)
-        assert near[0] == pytest.approx(d[s <= 0.5 * length].min(), abs=2e-3)
+            assert contact > float(length[0]) - 1e-9
+    assert compared > 50
 
 
 def test_speed_profile_ramps_and_holds():
