@@ -43,3 +43,28 @@ def test_the_same_standstill_unheld_starts_a_recovery_within_the_stall_time():
         if m.step(t, 10.0, yielding=False).started:
             started = t
     assert started is not None and started <= stall + 0.08 + 1e-9
+
+
+def test_a_running_behaviour_does_not_time_out_while_the_wheels_are_held():
+    # A stall starts the sequence (first: replan around the blocked passage, then rotate).
+    m = _manager()
+    t = 0.0
+    started = []
+    while len(started) < 2 and t < 10.0 * m.cfg.stall_time:
+        t += 0.08
+        step = m.step(t, 10.0, yielding=False)
+        if step.started:
+            started.append(step.active)
+    assert started[-1] is Recovery.ROTATE, started
+    # Held for 40 s (the rotation's own time-out is 30 s) without turning: not over.
+    begin = t
+    while t < begin + 40.0:
+        t += 0.08
+        m.step(t, 10.0, yielding=False, held=True)
+        assert not m.behaviour_done(t)
+    # Released and still not turning, it times out 30 s after it began, held time not counted.
+    released = t
+    while not m.behaviour_done(t) and t < released + 60.0:
+        t += 0.08
+        m.step(t, 10.0, yielding=False)
+    assert 30.0 - 0.2 <= t - released <= 30.0 + 0.2

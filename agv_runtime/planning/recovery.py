@@ -94,12 +94,16 @@ class RecoveryManager:
         """Stall bookkeeping and the behaviour for period ``t``; ``remaining`` (m): path still to
         drive along the current plan; ``yielding``: the motion layer waits for moving people;
         ``held``: the wheels were held for a cause outside the planner (drives not up, a stale
-        sensor, the e-stop), so the stall clocks stand still for that period."""
+        sensor, the e-stop), so the stall clocks, and a running behaviour's own clock, stand still
+        for that period."""
         cfg = self.cfg
         if held and t > self.last_t:
             shift = t - self.last_t
             self.progress_t += shift
             self.real_progress_t += shift
+            # A rotate or back-up that could not move is not over; a wait that could not see
+            # (stale sensor) has not waited.
+            self.started_t += shift
             if self.yield_since is not None:
                 self.yield_since += shift
         self.last_t = t
