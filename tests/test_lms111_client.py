@@ -82,7 +82,9 @@ def test_startup_applies_scan_config_and_streams(dialect):
             sc = np.diff([x.scan_counter for x in f]) % 65536
             tc = np.diff([x.telegram_counter for x in f]) % 65536
             dt = np.diff([x.device_time_us for x in f]) % 2**32
-            assert (sc == 1).all() and (tc == 1).all()
+            # One telegram per scan sent; a scan the mock could not send in time (a loaded
+            # machine) is skipped but counted, as the scanner does.
+            assert (sc >= 1).all() and (tc == 1).all()
             # device timestamps step by whole 20 ms periods (one per counted scan)
             np.testing.assert_allclose(dt, sc * 20000, atol=2)
             assert f[-1].scan.angle_min == pytest.approx(np.deg2rad(-135))

@@ -325,9 +325,14 @@ class MockLms111:
             period = 100.0 / self.scan_config.frequency
             next_tick += period
             delay = next_tick - loop.time()
-            if delay < -period:  # fell far behind (loaded machine): restart the grid
-                next_tick = loop.time()
-                delay = 0.0
+            if delay < -period:
+                # Fell behind by whole periods (a loaded machine): like the scanner, whose mirror
+                # keeps turning, skip those scans but count them, so the scan counter and the
+                # device clock stay on one grid (a gap of k in the counter is k periods).
+                missed = int(-delay // period)
+                next_tick += missed * period
+                self.scan_counter = (self.scan_counter + missed) & 0xFFFF
+                delay = next_tick - loop.time()
             await asyncio.sleep(max(0.0, delay))
             if not self._producing():
                 continue
