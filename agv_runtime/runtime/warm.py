@@ -31,6 +31,9 @@ _GOAL = (8.5, 3.0)
 # A box the map does not have, on the path, and a person walking across the hall ahead:
 # the obstacle memory, the blocked-path replan and the tracker all run.
 _BOX = (3.2, 3.0, 0.3)
+# A post beside the start, nearer than the local planner's near-field range (1 m by default),
+# so the near-field beam check runs too.
+_POST = (1.6, 3.7, 0.1)
 _PERSON_X, _PERSON_Y0, _PERSON_VY, _PERSON_R = 5.0, 1.5, 0.8, 0.25
 _TICKS = 12
 
@@ -56,7 +59,7 @@ def _scan(cfg: Config, pose: Pose2D, t: float) -> Scan:
         ty = np.where(dy > 0, (inner_hi_y - pose.y) / dy, np.where(dy < 0, (inner_lo - pose.y) / dy, np.inf))
     rng = np.minimum(tx, ty)
     person = (_PERSON_X, _PERSON_Y0 + _PERSON_VY * t, _PERSON_R)
-    for cx, cy, r in (_BOX, person):
+    for cx, cy, r in (_BOX, _POST, person):
         ox, oy = cx - pose.x, cy - pose.y
         along = ox * dx + oy * dy
         d2 = ox * ox + oy * oy - along * along

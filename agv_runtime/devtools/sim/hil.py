@@ -333,6 +333,10 @@ async def _run(scn: Scenario, base_cfg: Config, can_mode: str, out_dir: Path, pr
     truth = {"state": RobotState(scn.start)}
     feed = LidarFeed(world, model, lambda t: truth["state"].pose, seed=0)
     procs: list[subprocess.Popen] = []
+    # The world's compiled kernels (ray cast, people's routes, contact check) run once here: on a
+    # cold numba cache they would otherwise compile inside the event loop the runtime shares.
+    LidarFeed(world, model, lambda t: scn.start, seed=0)(0.0)  # its own noise stream, not the run's
+    check_motion(field_, np.array([[scn.start.x, scn.start.y, scn.start.theta]]), np.array([0.0]))
     mock_lidar = MockLms111("127.0.0.1", 0, li.dialect, scn.lidar.frequency, scn.lidar.resolution, source=feed)
     wheels = None
     mock_drive = None
