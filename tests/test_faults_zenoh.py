@@ -12,6 +12,7 @@ import sys
 import threading
 import time
 
+import pytest
 import zenoh
 
 from agv_runtime.devtools.loopback import free_port, wait_port, zenoh_loopback_client
@@ -71,6 +72,7 @@ sys.stdin.read()
 """
 
 
+@pytest.mark.timeout(300)  # its deadlines are for a starved machine; quiet it takes ~15 s
 def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
     async def body():
         async with AppRig(tmp_path, *GOAL, "telemetry.accept_commands=true") as rig:
@@ -125,7 +127,9 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
                 assert await wait_for(lambda: drain(states), 5.0), "no state after the flood"
                 await asyncio.sleep(0.2)
                 client.put("agv/t1/cmd/release", b"{}")
-                assert await rig.driving(10.0), "driving never resumed after the flood"
+                # Generous: on a starved machine the flood can have cost the drives their
+                # heartbeat (EMCY 0x8130), so they recover before the wheels may turn.
+                assert await rig.driving(30.0), "driving never resumed after the flood"
             finally:
                 client.close()
             diag = rig.app.diagnostics()

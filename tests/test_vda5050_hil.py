@@ -25,6 +25,8 @@ from agv_runtime.fleet.vda5050.master import MasterClient, NodeSpec, action, act
 from tests.mqtt_broker import Broker, require_schemas
 from tests.vda5050_rules import StreamChecker
 
+OUTAGE = "--broker outage--"  # a marker in the received stream
+
 pytestmark = pytest.mark.slow
 
 IDENT = Identity("uagv", "v2", "agv-runtime", "sim1")
@@ -108,6 +110,7 @@ def test_a_master_drives_the_hil_robot_and_a_killed_robot_leaves_connectionbroke
             m.send_order("h2", 0, [here, NodeSpec("end", 10.0, 11.6)], "warehouse")
             wait(lambda s: last("orderId") == "h2" and last("driving"), "order h2 under way")
             port = broker.port
+            got.append((OUTAGE, {}))  # what was sent into the dying connection may not arrive
             broker.stop()
             time.sleep(2.0)  # the broker stays away a while (nothing is asserted on this)
             broker = Broker(tmp_path / "broker2", port=port).start()
@@ -131,7 +134,9 @@ def test_a_master_drives_the_hil_robot_and_a_killed_robot_leaves_connectionbroke
         assert summary["replayed"] > 300
         checker = StreamChecker(schemas)
         for name, body in got:
-            if name in ("state", "visualization", "factsheet", "connection"):
+            if name == OUTAGE:
+                checker.outage()
+            elif name in ("state", "visualization", "factsheet", "connection"):
                 checker.feed(name, body)
         assert checker.count["state"] > 20 and checker.count["visualization"] > 100
     finally:

@@ -144,3 +144,8 @@ def test_every_message_the_vehicle_builds_validates_against_the_schemas():
 def test_header_ids_count_per_topic():
     h = builders.HeaderCounter()
     assert [h.next("state"), h.next("state"), h.next("visualization"), h.next("state")] == [0, 1, 0, 2]
+    h.take_back("state", 2)  # not sent: the next state message carries 2 again
+    assert h.next("state") == 2
+    n = h.next("state")
+    h.take_back("state", 2)  # a later id was numbered meanwhile: nothing is given back
+    assert h.next("state") == n + 1

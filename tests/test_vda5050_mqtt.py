@@ -11,6 +11,7 @@ import math
 import threading
 import time
 
+import orjson
 import pytest
 
 from agv_runtime.config import load_config
@@ -191,3 +192,24 @@ def test_mqtt_5_works_too(tmp_path, hall):
                 assert m.seen.connection["connectionState"] == "ONLINE"
     finally:
         broker.stop()
+
+
+def test_a_message_the_client_refuses_gives_its_header_id_to_the_next(tmp_path):
+    # headerId counts sent messages: paho refusing one (no connection yet, queue full) is no send.
+    cfg = load_config(None, ["vda5050.enabled=true", "telemetry.robot_id=r7"])
+    t = MqttTransport(cfg.vda5050, builders.identity_from_config(cfg), builders.facts_from_config(cfg, "test"), tmp_path)
+    sent: list[int] = []
+
+    class Client:
+        rcs = [0, 4, 0]  # sent, refused (MQTT_ERR_NO_CONN), sent
+
+        def publish(self, topic, payload, qos, retain):
+            rc = self.rcs.pop(0)
+            if rc == 0:
+                sent.append(orjson.loads(payload)["headerId"])
+            return type("Info", (), {"rc": rc})()
+
+    t._client = Client()
+    for _ in range(3):
+        t._send("connection", "ONLINE", qos=1, retain=True)
+    assert sent == [0, 1] and t.published == 2 and t.publish_errors == 1

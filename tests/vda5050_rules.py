@@ -4,7 +4,9 @@
 raises AssertionError at the first message that breaks a rule:
 
 * every body validates against its 2.1.0 JSON Schema, timestamps are ISO 8601 UTC;
-* ``headerId`` increases by exactly 1 per topic; ``version`` is 2.1.0;
+* ``headerId`` increases by exactly 1 per topic, except that across a broker outage (the test
+  calls :meth:`StreamChecker.outage` there) it may skip: a QoS 0 message sent into a dying
+  connection is sent but not received, as the spec allows; ``version`` is 2.1.0;
 * within one ``orderId``: ``orderUpdateId`` never decreases; ``nodeStates``/``edgeStates`` only
   shrink from the front unless a higher ``orderUpdateId`` arrived (then only the horizon may be
   replaced and new nodes appended); ``lastNodeSequenceId`` never decreases; node states have
@@ -28,6 +30,11 @@ class StreamChecker:
         self.prev: Optional[dict] = None
         self.actions: dict[str, str] = {}
         self.count: dict[str, int] = {}
+        self._gap_ok: set[str] = set()
+
+    def outage(self) -> None:
+        """The broker was away here: the next headerId of each topic may skip (never go back)."""
+        self._gap_ok = set(self.header)
 
     def feed(self, topic: str, body: dict) -> None:
         name = topic.rsplit("/", 1)[-1]
@@ -38,7 +45,11 @@ class StreamChecker:
         hid = body.get("headerId")
         if name != "connection":  # the last will carries the header of its connect (outdated by design)
             last = self.header.get(name)
-            assert last is None or hid == last + 1, f"{name}: headerId {hid} after {last}"
+            if name in self._gap_ok:
+                self._gap_ok.discard(name)
+                assert last is None or hid > last, f"{name}: headerId {hid} after {last} (across the outage)"
+            else:
+                assert last is None or hid == last + 1, f"{name}: headerId {hid} after {last}"
             self.header[name] = hid
         if name == "state":
             self._state(body)

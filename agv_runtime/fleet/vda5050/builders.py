@@ -52,6 +52,13 @@ class HeaderCounter:
             self._ids[topic] = n
             return n
 
+    def take_back(self, topic: str, header_id: int) -> None:
+        """``header_id`` of ``topic`` was not sent after all (the client refused it): the next
+        message gets it, if no later one was numbered meanwhile."""
+        with self._lock:
+            if self._ids.get(topic) == header_id:
+                self._ids[topic] = header_id - 1
+
 
 def header(ident: Identity, header_id: int, unix_s: float) -> dict[str, Any]:
     return {"headerId": int(header_id), "timestamp": timestamp(unix_s), "version": PROTOCOL_VERSION,

@@ -204,14 +204,19 @@ class MqttTransport:
                 self._send(kind, payload, qos=0, retain=kind == "factsheet")
 
     def _send(self, kind: str, payload: Any, qos: int, retain: bool):
+        # headerId counts the messages sent (VDA 5050 2.1.0, 6.4): one the client refuses (the
+        # connection just went, its queue is full) gives its id back to the next message.
+        header_id = self.headers.next(kind)
         try:
-            body = builders.build(kind, self.ident, self.headers.next(kind), self.wall(), payload, self.facts)
+            body = builders.build(kind, self.ident, header_id, self.wall(), payload, self.facts)
             info = self._client.publish(self.ident.topic(kind), orjson.dumps(body), qos=qos, retain=retain)
         except Exception as exc:
+            self.headers.take_back(kind, header_id)
             self.publish_errors += 1
             log.warning("vda5050: publishing %s failed: %s", kind, exc)
             return None
         if info.rc != 0:
+            self.headers.take_back(kind, header_id)
             self.publish_errors += 1
             return None
         self.published += 1
