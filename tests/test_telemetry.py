@@ -226,7 +226,11 @@ def test_full_command_queue_refuses_with_a_reason():
                 client.put("agv/r1/cmd/release", "")
                 got = await wait_for(lambda: drain(rejected) or None)
                 assert got[0]["reason"] == "command queue full"
-                assert tel.commands.qsize() == 1
+                # The first one was accepted: the refusal of the second can reach us before the
+                # loop has run the first one's hand-over (it is "in flight" until then).
+                assert await wait_for(lambda: tel.commands.qsize() == 1 or None), (tel.commands.qsize(),
+                                                                                    tel.commands_in_flight)
+                assert tel.commands_in_flight == 0 and tel.accepted == 1
             finally:
                 client.close()
 
