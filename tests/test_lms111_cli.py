@@ -61,7 +61,13 @@ def test_lidar_dump_json_lines(dialect, capsys):
         assert o["angle_step_rad"] == pytest.approx(math.radians(0.5))
         assert len(o["ranges"]) == 541 and o["ranges"][10] is None and o["ranges"][11] == 2.5
         assert o["intensities"] is None
-    assert [o["scan_counter"] - objs[0]["scan_counter"] for o in objs] == [0, 1, 2]
+    # Consecutive scans as sent: the counter goes up by 1 per scan, or more where the mock (like
+    # the scanner, whose mirror keeps turning) skipped scans on a loaded host.
+    steps = [b["scan_counter"] - a["scan_counter"] for a, b in zip(objs, objs[1:])]
+    assert all(step >= 1 for step in steps), steps
+    assert [b["telegram_counter"] - a["telegram_counter"] for a, b in zip(objs, objs[1:])] == [1, 1]
+    dev = [b["device_time_us"] - a["device_time_us"] for a, b in zip(objs, objs[1:])]
+    assert dev == pytest.approx([20000 * k for k in steps], abs=2)  # whole 20 ms periods
 
 
 def test_lidar_dump_text_and_config_mount(capsys):
