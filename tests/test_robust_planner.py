@@ -135,3 +135,50 @@ def test_the_cells_that_blocked_a_path_are_held_for_the_replans_after_the_memory
     near = lambda pts: pts.shape[0] > 0 and bool((np.hypot(pts[:, 0] - 4.0, pts[:, 1] - 3.0) < 0.1).any())  # noqa: E731
     assert near(layer.replan_obstacles(pose, 2.0))  # still stamped for the replan
     assert not near(layer.replan_obstacles(pose, 17.0))  # and gone after the hold
+
+
+def test_a_person_pacing_across_the_aisle_is_detoured_through_the_other_one():
+    from agv_runtime.devtools.sim.world import DynamicObstacle
+
+    grid = two_aisles()
+    # Someone walks back and forth across the whole lower aisle at x = 8 and never stops: the
+    # robot waits before their walkway, then takes the upper aisle.
+    person = DynamicObstacle(radius=0.25, waypoints=((8.0, 0.5), (8.0, 2.7)), speed=1.0, loop=True)
+    world = World(grid, dynamic=(person,))
+    res = run_core(world, Pose2D(1.5, 1.6, 0.0), [(14.5, 1.6)], cfg(), grid, settings(), 120.0)
+    assert res.summary.reached and not res.summary.collision, (res.end, res.events[-5:])
+    assert "walkway" in [reason for reason, _ in res.plans]
+    assert res.poses[:, 1].max() > 3.8 + 0.25  # through the upper aisle
+
+
+def test_a_walkway_is_marked_blocked_only_after_a_wait_without_progress():
+    from agv_runtime.planning.obstacle_memory import ObstacleMemory
+    from agv_runtime.planning.robust import RobustLayer
+
+    occ = np.zeros((int(6 / RES), int(10 / RES)), dtype=np.int8)
+    grid = GridMap(occ, RES, 0.0, 0.0, name="hall")
+    c = cfg("planner.recovery.walkway_detour_time=8")
+    pose = Pose2D(1.0, 3.0, 0.0)
+    # [x, y, vx, vy, radius, ax, ay, bx, by, half_width, walk_speed]: pacing across the path at x = 3.
+    across = np.array([[3.0, 2.5, 0.0, 1.0, 0.25, 3.0, 2.0, 3.0, 4.0, 0.05, 1.0]])
+    beside = across.copy()
+    beside[0, [0, 5, 7]] = 6.0
+    beside[0, [1, 6, 8]] = [0.5, 0.2, 1.4]  # their walkway ends 1.6 m short of the path
+
+    def layer():
+        lay = RobustLayer(grid, c, ObstacleMemory(grid, c.planner.memory))
+        lay.new_plan(_line([(1.0, 3.0), (9.0, 3.0)]), new_goal=True, t=0.0)
+        return lay
+
+    waiting = layer()
+    fired = [t for t in np.arange(0.0, 12.0, 0.5) if waiting._walkway_detour(True, across, 8.0, float(t))]
+    assert fired == [8.0]  # once, after 8 s of waiting; the next only after another full wait
+    stamped = waiting.replan_obstacles(pose, 8.5)
+    on_walkway = np.abs(stamped[:, 0] - 3.0) <= 0.31
+    assert on_walkway.all() and stamped[:, 1].min() < 2.1 and stamped[:, 1].max() > 3.9
+    assert waiting.replan_obstacles(pose, 8.0 + c.planner.recovery.block_time + 0.1).shape[0] == 0
+
+    driving = layer()  # getting nearer the goal meanwhile: no detour
+    assert not any(driving._walkway_detour(True, across, 8.0 - 0.1 * t, float(t)) for t in np.arange(0.0, 12.0, 0.5))
+    assert not any(layer()._walkway_detour(True, beside, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))
+    assert not any(layer()._walkway_detour(False, across, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))

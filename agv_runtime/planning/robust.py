@@ -57,6 +57,9 @@ ALONG_COS = 0.7  # |cos| between a person's walk and the path above which they w
 ALONG_MIN_SPEED = 0.2  # m/s: slower, a person's walkway tells which way they walk
 LANE_SWEEP_TIME = 4.0  # s: how far ahead a person's walk blocks a lane (see RobustLayer._lane_gap)
 LANE_GAP_HYSTERESIS = 0.1  # m: with no lane clear, a lane this much farther from people replaces the current
+WALKWAY_CHECK_AHEAD = 3.0  # m of path ahead checked for walkways that a waiting robot would cross
+WALKWAY_REPLAN = "walkway"  # the replan reason of a detour around a walkway
+LANE_SIDE_HYSTERESIS = 0.3  # m: ... and a lane on the other side of the path, this much farther
 
 
 def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -321,6 +324,8 @@ class RobustLayer:
         self._retry_after = -math.inf
         self._blocked_key: tuple[int, ...] = ()
         self.lane = 0.0  # lateral offset (m, + left) of the reference from the path, for people
+        # Since when (s) the path has crossed a walkway, and the path then left to drive (m).
+        self._walkway_wait_since: Optional[tuple[float, float]] = None
         self._lane_since = -math.inf
         # Where the last replan was asked from, and where the installed plan was: the memory
         # cells near that spot were left out of the plan (KEEP_CLEAR), so they are left out of
@@ -405,6 +410,8 @@ class RobustLayer:
             self._block_ahead(pose, t)
         if rec.replan:
             replan = rec.replan
+        elif self._walkway_detour(rec.active is Recovery.NONE, people, remaining, t):
+            replan = WALKWAY_REPLAN
         cmd, motion, choice = self._behaviour(rec, inputs, pose, t)
         if not replan:
             replan = self._replan_trigger(pose, t)
@@ -565,6 +572,48 @@ class RobustLayer:
             parts.append(disk)
         return np.concatenate(parts, axis=0) if parts else _EMPTY
 
+    def _walkway_detour(self, free: bool, people: np.ndarray, remaining: float, t: float) -> bool:
+        """Whether to replan around a walkway: for ``walkway_detour_time`` s the path ahead
+        (WALKWAY_CHECK_AHEAD m) has crossed the walkway of a tracked person and the robot got no
+        nearer the goal than ``recovery.stall_distance`` (it waits for them); that walkway is then
+        marked blocked for ``block_time``. A person pacing across the only aisle to the goal
+        keeps the robot waiting (the replan finds no way round and the plan stays); one pacing
+        across an aisle with another way round is detoured. ``free``: no recovery behaviour runs."""
+        limit = self.rcfg.walkway_detour_time
+        crossed = self._crossed_walkways(people) if free and limit > 0.0 else []
+        since = self._walkway_wait_since
+        if not crossed or (since is not None and since[1] - remaining > self.rcfg.stall_distance):
+            self._walkway_wait_since = None
+            return False
+        if since is None:
+            self._walkway_wait_since = (t, remaining)
+            return False
+        if t - since[0] < limit:
+            return False
+        self._walkway_wait_since = None  # the next detour only after another full wait
+        until = t + self.rcfg.block_time
+        for ax, ay, bx, by, reach in crossed:
+            n = max(1, int(math.ceil(math.hypot(bx - ax, by - ay) / (0.5 * reach))))
+            for k in range(n + 1):
+                f = k / n
+                self._blocked.append((ax + f * (bx - ax), ay + f * (by - ay), reach, until))
+        self._blocked_key = ()
+        return True
+
+    def _crossed_walkways(self, people: np.ndarray) -> list[tuple[float, float, float, float, float]]:
+        """The walkways (a, b, reach: person radius + half-width, m) that the path ahead passes
+        within robot.radius of."""
+        if people.shape[0] == 0:
+            return []
+        walk = people[people[:, 10] > 0.0]
+        ahead = self._path_slice(WALKWAY_CHECK_AHEAD)
+        if walk.shape[0] == 0 or ahead.shape[0] == 0:
+            return []
+        d = _point_segment_distance(ahead, walk[:, 5:7], walk[:, 7:9])  # (N, K)
+        reach = walk[:, 4] + walk[:, 9]
+        hit = (d < (reach + self.radius)[None, :]).any(axis=0)
+        return [(float(r[5]), float(r[6]), float(r[7]), float(r[8]), float(r[4] + r[9])) for r in walk[hit]]
+
     def _block_ahead(self, pose: Pose2D, t: float) -> None:
         """Mark the passage the robot is stuck at: the path point ~0.6 m ahead, for block_time."""
         ahead = self._path_slice(1.2)
@@ -613,9 +662,17 @@ class RobustLayer:
         free = [o for o in offsets if gaps[o] >= mc.lane_clearance]
         if not free:
             # No lane is clear: the one that keeps farthest from people, when it is clearly
-            # better than the current one (the motion layer yields on whichever it is).
+            # better than the current one (the motion layer yields on whichever it is). A lane
+            # is kept lane_hold s, unless the map or memory closes it; and to the other side of
+            # the path (across the people's line) only by a wide margin: gaps that differ by a
+            # few cm as people come closer must not swing the robot from side to side.
             best = max(offsets, key=lambda o: gaps[o])
-            if gaps[best] > -math.inf and gaps[best] > gaps.get(self.lane, -math.inf) + LANE_GAP_HYSTERESIS:
+            current = gaps.get(self.lane, -math.inf)
+            margin = LANE_GAP_HYSTERESIS
+            if self.lane != 0.0 and best * self.lane < 0.0:
+                margin = LANE_SIDE_HYSTERESIS
+            held = current > -math.inf and t - self._lane_since < mc.lane_hold
+            if gaps[best] > -math.inf and gaps[best] > current + margin and not held:
                 self.lane = best
                 self._lane_since = t
             return

@@ -150,6 +150,11 @@ class RecoveryConfig:
         15.0, ge=0.0, doc="the remembered cells that blocked a path stay obstacles for the replans this long (s), "
         "even if the memory clears them meanwhile (0: never held)"
     )
+    walkway_detour_time: float = spec(
+        8.0, ge=0.0, doc="waiting this long (s) in a row for a person who walks back and forth across the path "
+        "marks their walkway blocked for block_time and replans (a detour, if one exists; else the robot waits "
+        "on); 0 = never"
+    )
     block_radius: float = spec(0.4, gt=0.0, doc="radius (m) of the passage marked blocked ahead of a stalled robot")
     block_time: float = spec(40.0, gt=0.0, doc="a passage marked blocked stays so for this long (s)")
     rotate_angle: float = spec(6.283185307179586, gt=0.0, doc="rotate in place this far (rad) to see around")
