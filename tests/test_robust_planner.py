@@ -182,3 +182,17 @@ def test_a_walkway_is_marked_blocked_only_after_a_wait_without_progress():
     assert not any(driving._walkway_detour(True, across, 8.0 - 0.1 * t, float(t)) for t in np.arange(0.0, 12.0, 0.5))
     assert not any(layer()._walkway_detour(True, beside, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))
     assert not any(layer()._walkway_detour(False, across, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))
+
+
+def test_a_walkway_along_the_path_is_no_reason_to_detour():
+    from agv_runtime.planning.obstacle_memory import ObstacleMemory
+    from agv_runtime.planning.robust import RobustLayer
+
+    occ = np.zeros((int(6 / RES), int(10 / RES)), dtype=np.int8)
+    grid = GridMap(occ, RES, 0.0, 0.0, name="hall")
+    c = cfg("planner.recovery.walkway_detour_time=8")
+    # Someone pacing along the path, 0.3 m beside it: the lanes let them pass.
+    along = np.array([[4.0, 3.3, -1.0, 0.0, 0.25, 2.5, 3.3, 6.5, 3.3, 0.05, 1.0]])
+    lay = RobustLayer(grid, c, ObstacleMemory(grid, c.planner.memory))
+    lay.new_plan(_line([(1.0, 3.0), (9.0, 3.0)]), new_goal=True, t=0.0)
+    assert not any(lay._walkway_detour(True, along, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))

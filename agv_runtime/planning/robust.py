@@ -601,17 +601,23 @@ class RobustLayer:
         return True
 
     def _crossed_walkways(self, people: np.ndarray) -> list[tuple[float, float, float, float, float]]:
-        """The walkways (a, b, reach: person radius + half-width, m) that the path ahead passes
-        within robot.radius of."""
+        """The walkways (a, b, reach: person radius + half-width, m) across the path ahead: it
+        passes within robot.radius of them, and they do not run along it (people who walk along
+        the path are passed in a lane, not detoured)."""
         if people.shape[0] == 0:
             return []
         walk = people[people[:, 10] > 0.0]
         ahead = self._path_slice(WALKWAY_CHECK_AHEAD)
-        if walk.shape[0] == 0 or ahead.shape[0] == 0:
+        if walk.shape[0] < 1 or ahead.shape[0] < 2:
             return []
         d = _point_segment_distance(ahead, walk[:, 5:7], walk[:, 7:9])  # (N, K)
         reach = walk[:, 4] + walk[:, 9]
-        hit = (d < (reach + self.radius)[None, :]).any(axis=0)
+        near = np.argmin(d, axis=0)
+        tangent = ahead[np.minimum(near + 1, ahead.shape[0] - 1)] - ahead[np.maximum(near - 1, 0)]
+        axis = walk[:, 7:9] - walk[:, 5:7]
+        cos = np.abs((tangent * axis).sum(axis=1)) / np.maximum(
+            np.hypot(*tangent.T) * np.hypot(*axis.T), 1e-9)
+        hit = (d < (reach + self.radius)[None, :]).any(axis=0) & (cos < ALONG_COS)
         return [(float(r[5]), float(r[6]), float(r[7]), float(r[8]), float(r[4] + r[9])) for r in walk[hit]]
 
     def _block_ahead(self, pose: Pose2D, t: float) -> None:
