@@ -54,6 +54,8 @@ NCOL = 31
  _STILL_TIME, _RADIUS_W, _MAX_RANGE, _INIT_V, _BLIND_COAST) = range(13)
 
 _NO_MATCH = 1e9
+# A cluster whose returns the cluster explainers explain at least this fraction of is static.
+CLUSTER_EXPLAINED = 0.5
 
 
 @dataclass(frozen=True, slots=True)
@@ -354,14 +356,30 @@ def _commit(st: np.ndarray, n: int, rows: np.ndarray, cols: np.ndarray, cxy: np.
 
 
 # ----------------------------------------------------------------------------- the tracker
+def _unexplained_clusters(cl: Clusters, point_explained: np.ndarray) -> np.ndarray:
+    """bool (K,): clusters fewer than CLUSTER_EXPLAINED of whose returns are explained."""
+    k = len(cl)
+    on = cl.label >= 0
+    total = np.bincount(cl.label[on], minlength=k)
+    hits = np.bincount(cl.label[on], weights=point_explained[on].astype(np.float64), minlength=k)
+    keep: np.ndarray = hits < CLUSTER_EXPLAINED * np.maximum(total, 1)
+    return keep
+
+
 class Tracker:
     """Tracks moving and unknown obstacles; see the module doc. ``cfg`` is a
     :class:`~agv_runtime.config.sections.perception.TrackingConfig`; ``explainers`` are asked,
-    in order, which returns static structure explains."""
+    in order, which returns static structure explains (those returns are never clustered);
+    ``cluster_explainers`` (the obstacle memory) judge whole clusters: a cluster at least
+    CLUSTER_EXPLAINED of whose returns they explain is static and is not tracked. A remembered
+    post seen from a new side adds a few new returns to a cluster of remembered ones; a person
+    who stood still and starts walking leaves their remembered cells within a step."""
 
-    def __init__(self, cfg: TrackingConfig, explainers: Sequence[StaticExplainer] = ()):
+    def __init__(self, cfg: TrackingConfig, explainers: Sequence[StaticExplainer] = (),
+                 cluster_explainers: Sequence[StaticExplainer] = ()):
         self.cfg = cfg
         self.explainers = tuple(explainers)
+        self.cluster_explainers = tuple(cluster_explainers)
         self._prm = np.zeros(13)
         self._prm[[_CONFIRM, _TENTATIVE, _MAX_MISSES, _MAX_COAST, _MOVING_SPEED, _MOVING_TIME, _MOVING_DISTANCE,
                    _STILL_SPEED, _STILL_TIME, _RADIUS_W, _MAX_RANGE, _INIT_V]] = (
@@ -406,6 +424,12 @@ class Tracker:
             free = ~explained(self.explainers, mxy)
             beam, px, py, r = beam[free], px[free], py[free], r[free]
         cl = cluster_returns(scan, beam, px, py, r, pose, cfg)
+        if len(cl) and self.cluster_explainers:
+            keep = _unexplained_clusters(cl, explained(self.cluster_explainers, mxy[free] if self.explainers else mxy))
+            if not keep.all():
+                kept = keep[cl.label] & (cl.label >= 0)
+                beam, px, py, r = beam[kept], px[kept], py[kept], r[kept]
+                cl = cluster_returns(scan, beam, px, py, r, pose, cfg)
         k = len(cl)
 
         st, n = self._st, self._n

@@ -327,7 +327,10 @@ class HybridPlanner:
             perc = perception or NO_PERCEPTION
             # Where a moving person is, nothing static is: forget what was marked there before the
             # tracker knew them (their beams clear but do not mark from now on).
-            for x, y, _, _, r in people_rows(perc.people)[:, :5]:
+            rows = people_rows(perc.people)[:, :5]
+            if perc.moving is not None:
+                rows = rows[np.asarray(perc.moving, dtype=bool)]
+            for x, y, _, _, r in rows:
                 self.memory.clear_disk(float(x), float(y), float(r) + PERSON_CLEAR)
             self.memory.update(scan, pose, perc.moving_beams)
         tr = self._track

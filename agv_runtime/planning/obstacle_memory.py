@@ -60,7 +60,7 @@ def _list_remove(slot: np.ndarray, cells: np.ndarray, count: int, idx: int) -> i
 @njit(nogil=True, cache=True)
 def _trace(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, angles: np.ndarray, ranges: np.ndarray,
            clear_to: np.ndarray, mark: np.ndarray, hit: int, miss: int, cap: int, occupied: int, slot: np.ndarray,
-           cells: np.ndarray, count: int) -> tuple[int, int]:
+           cells: np.ndarray, count: int, since: np.ndarray, stamp: float) -> tuple[int, int]:
     """Clear along every ray up to ``clear_to[k]`` (cells, map grid units from the map origin),
     then add ``hit`` at the end cell of every beam with ``mark[k]``, keeping the list of occupied
     cells (``cells[:count]``, linear indices; ``slot`` per cell: its place in the list or -1) up
@@ -130,6 +130,7 @@ def _trace(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: float, ang
                 continue  # the list is full: the cell stays below the threshold
             changed += 1
             count = _list_add(slot, cells, count, j * nx + i)
+            since[j, i] = stamp
         evidence[j, i] = ne
     return count, changed
 
@@ -163,7 +164,7 @@ def _scan_update(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: floa
                  theta: float, ranges: np.ndarray, valid: np.ndarray, range_min: float, mark_range: float,
                  clear_stop: float, clear_invalid: bool, skip: np.ndarray, use_skip: bool, res: float, hit: int,
                  miss: int, cap: int, occupied: int, slot: np.ndarray, cells: np.ndarray,
-                 count: int) -> tuple[int, int]:  # pragma: no cover - compiled
+                 count: int, since: np.ndarray, stamp: float) -> tuple[int, int]:  # pragma: no cover - compiled
     """One scan's per-beam set-up (what to clear, what to mark; map-frame angles, grid units),
     then :func:`_trace`. ``ranges`` (m) and ``beam_angles`` (rad, robot frame) per beam; ``skip``
     (bool per beam, used when ``use_skip``): beams that clear but do not mark. Same arithmetic as
@@ -187,7 +188,7 @@ def _scan_update(evidence: np.ndarray, map_near: np.ndarray, ox: float, oy: floa
         r_cells[k] = r / res
         clear_to[k] = c / res
     return _trace(evidence, map_near, ox, oy, angles, r_cells, clear_to, mark, hit, miss, cap, occupied, slot, cells,
-                  count)
+                  count, since, stamp)
 
 
 @njit(nogil=True, cache=True)
@@ -207,6 +208,28 @@ def _clear_box(evidence: np.ndarray, occupied: np.int8, slot: np.ndarray, cells:
                     count = _list_remove(slot, cells, count, j * nx + i)
                 evidence[j, i] = 0
     return count, removed
+
+
+@njit(nogil=True, cache=True)
+def _explains(evidence: np.ndarray, since: np.ndarray, occupied: int, before: float, reach: int, ox: float, oy: float,
+              inv_res: float, xy: np.ndarray) -> np.ndarray:  # pragma: no cover - compiled
+    """bool per point: a cell within ``reach`` cells (square) of the point's is occupied and
+    became so no later than ``before`` (s)."""
+    ny, nx = evidence.shape
+    out = np.zeros(xy.shape[0], dtype=np.bool_)
+    for q in range(xy.shape[0]):
+        i = int(math.floor((xy[q, 0] - ox) * inv_res))
+        j = int(math.floor((xy[q, 1] - oy) * inv_res))
+        if not (0 <= i < nx and 0 <= j < ny):
+            continue
+        for jj in range(max(j - reach, 0), min(j + reach, ny - 1) + 1):
+            for ii in range(max(i - reach, 0), min(i + reach, nx - 1) + 1):
+                if evidence[jj, ii] >= occupied and since[jj, ii] <= before:
+                    out[q] = True
+                    break
+            if out[q]:
+                break
+    return out
 
 
 class ObstacleMemory:
@@ -233,6 +256,10 @@ class ObstacleMemory:
         self._slot = np.full(grid.height * grid.width, -1, dtype=np.int32)
         self._cells = np.zeros(min(grid.height * grid.width, MAX_CELLS), dtype=np.int64)
         self._count = 0
+        # When each cell last became occupied (scan stamp, s), and the last update's stamp: how
+        # long the memory has held a cell (see explains).
+        self._since = np.zeros((grid.height, grid.width), dtype=np.float64)
+        self._stamp = -math.inf
         self._xy_version = -1
         self._xy = _EMPTY_XY
 
@@ -249,7 +276,8 @@ class ObstacleMemory:
             self.evidence, self.map_near, ox, oy, scan.angles, float(pose.theta), scan.ranges, scan.valid,
             float(scan.range_min), float(cfg.mark_range), float(cfg.clear_stop), bool(cfg.clear_invalid), skip_arr,
             skip is not None, float(res), int(cfg.hit), int(cfg.miss), int(cfg.max_evidence), int(cfg.occupied),
-            self._slot, self._cells, self._count)
+            self._slot, self._cells, self._count, self._since, float(scan.stamp))
+        self._stamp = float(scan.stamp)
         if changed:
             self.version += 1
         return int(changed)
@@ -310,6 +338,23 @@ class ObstacleMemory:
         out = np.zeros(pts.shape[0], dtype=bool)
         out[inside] = self.evidence[j[inside], i[inside]] >= self.cfg.occupied
         return out
+
+    def explains(self, points_xy: np.ndarray) -> np.ndarray:
+        """bool (M,): a cell the memory has held occupied for at least ``cfg.explain_age`` s up
+        to its last update lies within ``cfg.explain_radius`` of the point's cell (rounded up to
+        whole cells, a square). The tracker's cluster explainer (StaticExplainer protocol): a post
+        seen for a while is static structure; a walker holds no cell that long, and the cells of
+        a moving track are cleared. All False when explain_age is 0."""
+        pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
+        out = np.zeros(pts.shape[0], dtype=bool)
+        age = self.cfg.explain_age
+        if age <= 0.0 or self._count == 0 or pts.shape[0] == 0:
+            return out
+        g = self.grid
+        reach = int(math.ceil(self.cfg.explain_radius / g.resolution - 1e-9))
+        return _explains(self.evidence, self._since, int(self.cfg.occupied), self._stamp - age, reach,
+                         float(g.origin_x), float(g.origin_y), 1.0 / float(g.resolution),
+                         np.ascontiguousarray(pts))
 
     @property
     def occupied_count(self) -> int:

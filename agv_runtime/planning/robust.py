@@ -211,11 +211,14 @@ class Perception:
     walkway a -> b, walk_speed 0: none; K x 5 rows: no walkways); ``moving_beams`` (bool per beam of the scan):
     returns of those people, which are not static obstacles; ``held``: the wheels were held last
     period for a cause outside the planner (a device, the e-stop, localization; not an obstacle),
-    so no progress then is no stall."""
+    so no progress then is no stall; ``moving`` (bool per people row, None: all): the tracker
+    has confirmed that the person moves (only their disks are cleared from the obstacle memory,
+    so a false track on a post does not erase the post)."""
 
     people: np.ndarray
     moving_beams: Optional[np.ndarray] = None
     held: bool = False
+    moving: Optional[np.ndarray] = None
 
 
 NO_PERCEPTION = Perception(np.zeros((0, 11), dtype=np.float64))

@@ -276,7 +276,8 @@ class RuntimeCore:
         self.safety = SafetySupervisor(cfg.safety, self.fields)
         self._odom_prev: Optional[WheelOdometry] = None
         self.measured = STOP
-        self.tracker = make_tracker(cfg, grid)  # None when perception.tracking is off
+        # None when perception.tracking is off; the memory explains what it has held a while.
+        self.tracker = make_tracker(cfg, grid, () if self.memory is None else (self.memory,))
         mcfg = cfg.planner.motion
         self.walkways = WalkwayMemory(mcfg.walkway_memory, mcfg.walkway_min_length)
         self._tracks: tuple[Track, ...] = ()
@@ -523,6 +524,7 @@ class RuntimeCore:
         their velocity, with their walkways; and the beams of moving tracks, which are not
         static obstacles."""
         rows = []
+        moving = []
         use_walkways = self.cfg.planner.motion.walkway_stop_time > 0.0
         for tr in self._tracks:
             if not tr.confirmed:
@@ -532,10 +534,11 @@ class RuntimeCore:
                 dt = max(now - tr.stamp, 0.0)
                 lane = walk.row() if walk is not None else no_walkway()
                 rows.append((tr.x + tr.vx * dt, tr.y + tr.vy * dt, tr.vx, tr.vy, tr.radius, *lane))
+                moving.append(tr.moving)
         if not rows and self._moving_beams is None and not self._held:
             return NO_PERCEPTION
         people = np.array(rows, dtype=np.float64).reshape(-1, 11)
-        return Perception(people, self._moving_beams, self._held)
+        return Perception(people, self._moving_beams, self._held, np.array(moving, dtype=bool))
 
     def _set_goal_request(self, goal: Optional[GoalRequest]) -> None:
         self._goal_request = goal

@@ -36,6 +36,15 @@ class MemoryConfig:
         0.15, ge=0.0, doc="a return within this distance (m) of a map obstacle is the map's and is not remembered"
     )
     local_radius: float = spec(3.5, gt=0.0, doc="memory cells within this radius (m) feed the local planner")
+    explain_age: float = spec(
+        0.5, ge=0.0, doc="a cluster of returns mostly in cells the memory has held occupied this long (s) is static "
+        "structure and is not tracked (a remembered post seen from a moving robot makes no false track); 0 = only "
+        "the map explains returns"
+    )
+    explain_radius: float = spec(
+        0.05, ge=0.0, doc="a return this close (m) to such a cell counts as in it (the newly seen face of a remembered "
+        "post)"
+    )
 
     def validate(self) -> None:
         if self.occupied > self.max_evidence:
