@@ -85,6 +85,7 @@ def test_collision_split_tells_driving_into_a_box_from_being_walked_into():
     assert info.x == pytest.approx(4.0 - 0.2 - 0.25, abs=0.011)  # the disk reaches the box's face
     assert moving.summary.extra["collision_moving"] is True
     assert moving.summary.extra["contact"]["true_wheels"][0] == pytest.approx(0.4 / 0.085)
+    assert math.isnan(info.bearing) and not info.from_behind  # no moving obstacle in this world
     # A person walking into a robot that stands still (and one that only turns in place).
     person = DynamicObstacle(0.3, ((5.0, 2.0), (1.0, 2.0)), 1.0)
     for cmd in (STOP, VelocityCommand(0.0, 0.5)):
@@ -94,6 +95,9 @@ def test_collision_split_tells_driving_into_a_box_from_being_walked_into():
         assert info.true_v == 0.0 and info.cmd_omega == cmd.omega
         assert info.t == pytest.approx(2.45, abs=0.02)  # 5 - 0.55 - 2 m at 1 m/s
         assert hit.summary.extra["collision_moving"] is False
+        # Walked into from ahead (for the one turning in place, from wherever it faces then).
+        if cmd is STOP:
+            assert info.bearing == pytest.approx(0.0, abs=1e-6) and not info.from_behind
     clean = run_fast(tiny_world(), Pose2D(2.0, 2.0, 0.0), [(3.0, 2.0)], Const(VelocityCommand(0.4, 0.0)), settings, 10.0)
     assert not clean.summary.collision and clean.summary.extra["collision_moving"] is None
 
@@ -115,6 +119,9 @@ def test_runtime_core_run_reports_the_split_for_a_robot_walked_into_from_behind(
     assert res.contact_info.hit == "dynamic" and not res.contact_info.moving
     assert res.summary.extra["collision_moving"] is False and res.summary.to_json()["collision_moving"] is False
     assert res.contact_info.t < 1.5
+    # From the blind sector behind the LMS111's 270-degree field of view.
+    assert abs(res.contact_info.bearing) == pytest.approx(math.pi, abs=0.2) and res.contact_info.from_behind
+    assert res.summary.extra["contact"]["from_behind"] is True
 
 
 def fake_rows():
@@ -133,6 +140,7 @@ def fake_rows():
                      "collision": end == "collision", "collision_moving": moving, "time_ratio": ratio,
                      "clear_m": -0.01 if end == "collision" else 0.2 + 0.01 * seed % 7, "replans": 1, "stops": 0,
                      "static": static})
+    rows[3]["contact"] = {"hit": "dynamic", "moving": False, "bearing": 3.0, "from_behind": True}
     return rows
 
 
@@ -144,6 +152,8 @@ def test_report_aggregates_per_family_and_planner_and_splits_tune_from_held_out(
     assert wh["failures"] == {"time_limit": 1} and wh["time_ratio_mean"] == 1.2
     assert rep["families"]["warehouse"]["dwa"]["collisions_moving"] == 1
     assert rep["families"]["people"]["hybrid"]["collisions_stationary"] == 1
+    assert rep["families"]["people"]["hybrid"]["collisions_from_behind"] == 1
+    assert rep["families"]["warehouse"]["dwa"]["collisions_from_behind"] == 0
     assert rep["families"]["doors"]["hybrid"]["failure_reasons"] == {"recovery budget spent": 1}
     overall = rep["overall"]["hybrid"]
     # Time ratios of the static families only (people's 2.0 is left out): 1.2 and 1.5.

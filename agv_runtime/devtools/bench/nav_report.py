@@ -2,7 +2,8 @@
 
 Per (family, planner): ``worlds`` run; ``success`` (reached without contact) and
 ``success_pct``; ``collisions_moving`` / ``collisions_stationary`` (the collision split at
-the first contact, agv_runtime.devtools.sim.contact); ``timeouts`` (the time limit ran out);
+the first contact, agv_runtime.devtools.sim.contact) and ``collisions_from_behind`` (a
+moving obstacle walked into the robot from the scanner's blind sector); ``timeouts`` (the time limit ran out);
 ``failures`` (count per end reason of every run that did not succeed: collision,
 time_limit, goal_rejected, wrong_arrival, failed, ...); ``time_ratio_mean`` / ``_p90``
 (time / optimal time over the successful runs; in the overall figures only the static
@@ -35,6 +36,7 @@ def aggregate(rows: list[dict], static_only_ratio: bool = False) -> dict:
         "success_pct": round(100.0 * len(ok) / n, 1) if n else None,
         "collisions_moving": sum(1 for r in coll if r["collision_moving"]),
         "collisions_stationary": sum(1 for r in coll if r["collision_moving"] is False),
+        "collisions_from_behind": sum(1 for r in coll if (r.get("contact") or {}).get("from_behind")),
         "timeouts": failures.get("time_limit", 0),
         "failures": dict(sorted(failures.items())),
         "failure_reasons": dict(reasons.most_common(5)),
