@@ -14,6 +14,7 @@ from agv_runtime.planning.direction import (
     NO_REGION,
     OUTSIDE_FOV,
     REGIONS,
+    TURN_HYSTERESIS,
     choose_direction,
     widest_opening,
 )
@@ -171,6 +172,24 @@ def test_open_cases_no_region_and_outside_fov():
     # Half a beam past the last beam is still in view.
     c = choose_direction(view, angles, angles[0], DEG, 5.0, 90.4 * DEG, 0.6, 0.1, 0.3, 0.25)
     assert c.kind == REGIONS
+
+
+def test_a_turn_toward_a_subgoal_out_of_view_goes_on_until_it_is_well_inside():
+    # At the edge of the view eq. 12-15 may steer back out; a turn that has begun holds on.
+    angles = (-90.0 + np.arange(181)) * DEG
+    view = build_window(np.full(181, 10.0), 3.0, 0.25, DEG)
+    edge = 90.0 - TURN_HYSTERESIS / DEG  # ~70 deg
+
+    def kind(bearing_deg: float, turning: bool) -> str:
+        return choose_direction(view, angles, angles[0], DEG, 5.0, bearing_deg * DEG, 0.6, 0.1, 0.3, 0.25,
+                                turning).kind
+
+    for sign in (1.0, -1.0):
+        assert kind(sign * 85.0, turning=False) == REGIONS  # in view: eq. 12-15 as before
+        assert kind(sign * 85.0, turning=True) == OUTSIDE_FOV  # in view, but not yet by the margin
+        assert kind(sign * (edge + 1.0), turning=True) == OUTSIDE_FOV
+        assert kind(sign * (edge - 1.0), turning=True) == REGIONS
+        assert kind(sign * 120.0, turning=False) == OUTSIDE_FOV
 
 
 def test_eq16_17_with_every_limit():

@@ -113,7 +113,7 @@ class AdaptiveWindowPlanner:
         return self.margins.radius
 
     def decide(self, view: WindowView, scan: Scan, dist: float, theta_gr: float,
-               final_goal: bool) -> LocalDecision:
+               final_goal: bool, turning: bool = False) -> LocalDecision:
         """§3.3-3.5 for subgoal distance ``dist`` = |RG_t| (m) and bearing ``theta_gr`` (rad).
 
         ``final_goal``: G_t is the goal G (goal braking applies, see config ``goal_braking``).
@@ -124,7 +124,7 @@ class AdaptiveWindowPlanner:
         cfg = self.cfg
         angles = scan.angles
         choice = choose_direction(view, angles, scan.angle_min, scan.angle_increment, dist, theta_gr,
-                                  cfg.k_gt, cfg.k_saf, cfg.k_smo, self.robot.radius)
+                                  cfg.k_gt, cfg.k_saf, cfg.k_smo, self.robot.radius, turning)
         n = scan.count
         if in_field_of_view(0.0, scan.angle_min, scan.angle_increment, n):
             dw_rob = float(view.dw[beam_index(0.0, scan.angle_min, scan.angle_increment, n)])

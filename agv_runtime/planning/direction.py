@@ -20,6 +20,11 @@ REGIONS = "regions"  # eq. 12-15
 DIRECT = "direct"  # the subgoal is in plain sight inside the window: Phi* = Phi_t
 NO_REGION = "no_region"  # Psi_path is empty: stop and turn toward the widest opening
 OUTSIDE_FOV = "turn_to_subgoal"  # the subgoal's bearing is outside the scan: turn in place
+# **[decision]** A turn in place toward a subgoal outside the field of view goes on until the
+# subgoal is this far (rad) inside it: right at the edge, eq. 12-15 can turn the robot back out
+# (the region nearest the subgoal lies at the edge, its safest and smoothest beams nearer the
+# heading) and the robot turns to and fro at the edge for good.
+TURN_HYSTERESIS = 0.35
 
 
 @dataclass(frozen=True)
@@ -107,6 +112,7 @@ def choose_direction(
     k_saf: float,
     k_smo: float,
     r_rob: float,
+    turning: bool = False,
 ) -> DirectionChoice:
     """Eq. 12-15 and the cases around them, in this order.
 
@@ -118,10 +124,17 @@ def choose_direction(
        the subgoal when nothing is open.
     4. Eq. 12-15: Phi* = k_Gt Phi*_Gt + k_saf Phi*_saf + k_smo Phi*_smo inside Psi(Phi*).
 
-    ``dist`` = |RG_t| (m); ``theta_gr`` = wrap(theta_Gt - theta_R) (rad).
+    ``dist`` = |RG_t| (m); ``theta_gr`` = wrap(theta_Gt - theta_R) (rad). ``turning``: the last
+    period turned in place toward this subgoal (case 1); the turn goes on until the subgoal is
+    TURN_HYSTERESIS inside the field of view.
     """
     n = view.dw.size
-    if not in_field_of_view(theta_gr, angle_min, angle_increment, n):
+    inside = in_field_of_view(theta_gr, angle_min, angle_increment, n)
+    if inside and turning:
+        lo = angle_min + TURN_HYSTERESIS
+        hi = angle_min + (n - 1) * angle_increment - TURN_HYSTERESIS
+        inside = lo <= theta_gr <= hi
+    if not inside:
         return DirectionChoice(OUTSIDE_FOV, float(theta_gr), turn_in_place=True)
     t = beam_index(theta_gr, angle_min, angle_increment, n)
     phi_t = float(angles[t])

@@ -205,6 +205,7 @@ class _Tracking:
     best_index: int = -1
     progress_t: float = 0.0
     blocked_since: Optional[float] = None
+    turning: int = -1  # the key point the last period turned in place toward (outside the view); -1 none
 
 
 class HybridPlanner:
@@ -365,8 +366,10 @@ class HybridPlanner:
             self._replan_pending = False
             return self._finish(STOP, LocalDiagnostics(status=GOAL_REACHED, r_win_next=view.r_win, **base))
 
-        dec = self.local.decide(view, scan, dist, theta_gr, final_goal=tr.index == last)
+        dec = self.local.decide(view, scan, dist, theta_gr, final_goal=tr.index == last,
+                                turning=tr.turning == tr.index)
         tr.r_win = dec.r_win_next
+        tr.turning = tr.index if dec.choice.kind == OUTSIDE_FOV else -1
         if self._robust is not None:
             return self._robust_step(tr, scan, pose, t, view, dec, dist_goal, (gx, gy), base,
                                      perception or NO_PERCEPTION)
