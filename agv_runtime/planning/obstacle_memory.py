@@ -331,7 +331,8 @@ class ObstacleMemory:
         return points_within(pts, float(x), float(y), float(radius))
 
     def explained(self, points_xy: np.ndarray) -> np.ndarray:
-        """bool (M,): the point lies in an occupied memory cell (a static-structure explainer)."""
+        """bool (M,): the point lies in an occupied memory cell, however new (the tracker's
+        explainer is :meth:`explains`, which asks for cells held a while)."""
         pts = np.asarray(points_xy, dtype=np.float64).reshape(-1, 2)
         i, j = self.grid.world_to_cell(pts[:, 0], pts[:, 1])
         inside = self.grid.in_bounds(i, j)
