@@ -422,10 +422,10 @@ class Tracker:
         beam, px, py, r, mxy = candidates(scan, cos_a, sin_a, cfg.max_range + cfg.max_extent, pose)
         if beam.size and self.explainers:
             free = ~explained(self.explainers, mxy)
-            beam, px, py, r = beam[free], px[free], py[free], r[free]
+            beam, px, py, r, mxy = beam[free], px[free], py[free], r[free], mxy[free]
         cl = cluster_returns(scan, beam, px, py, r, pose, cfg)
         if len(cl) and self.cluster_explainers:
-            keep = _unexplained_clusters(cl, explained(self.cluster_explainers, mxy[free] if self.explainers else mxy))
+            keep = _unexplained_clusters(cl, explained(self.cluster_explainers, mxy))
             if not keep.all():
                 kept = keep[cl.label] & (cl.label >= 0)
                 beam, px, py, r = beam[kept], px[kept], py[kept], r[kept]
