@@ -86,6 +86,7 @@ def test_collision_split_tells_driving_into_a_box_from_being_walked_into():
     assert moving.summary.extra["collision_moving"] is True
     assert moving.summary.extra["contact"]["true_wheels"][0] == pytest.approx(0.4 / 0.085)
     assert math.isnan(info.bearing) and not info.from_behind  # no moving obstacle in this world
+    assert info.dynamic == -1
     # A person walking into a robot that stands still (and one that only turns in place).
     person = DynamicObstacle(0.3, ((5.0, 2.0), (1.0, 2.0)), 1.0)
     for cmd in (STOP, VelocityCommand(0.0, 0.5)):
@@ -98,6 +99,7 @@ def test_collision_split_tells_driving_into_a_box_from_being_walked_into():
         # Walked into from ahead (for the one turning in place, from wherever it faces then).
         if cmd is STOP:
             assert info.bearing == pytest.approx(0.0, abs=1e-6) and not info.from_behind
+        assert info.dynamic == 0  # the world's first (only) moving obstacle
     clean = run_fast(tiny_world(), Pose2D(2.0, 2.0, 0.0), [(3.0, 2.0)], Const(VelocityCommand(0.4, 0.0)), settings, 10.0)
     assert not clean.summary.collision and clean.summary.extra["collision_moving"] is None
 
@@ -122,6 +124,17 @@ def test_runtime_core_run_reports_the_split_for_a_robot_walked_into_from_behind(
     # From the blind sector behind the LMS111's 270-degree field of view.
     assert abs(res.contact_info.bearing) == pytest.approx(math.pi, abs=0.2) and res.contact_info.from_behind
     assert res.summary.extra["contact"]["from_behind"] is True
+
+
+def test_a_row_names_the_person_behind_a_contact():
+    contact = {"t": 3.0, "true_v": 0.0, "cmd_v": 0.0, "hit": "dynamic", "moving": False, "bearing": 0.1,
+               "from_behind": False, "dynamic": 1, "true_wheels": [0.0, 0.0]}
+    params = {"people": ["crossing", "head_on"]}
+    out = nav_worlds._contact(contact, params)
+    assert out["person"] == "head_on" and out["dynamic"] == 1 and "true_wheels" not in out
+    assert nav_worlds._contact({**contact, "hit": "static"}, params)["person"] is None
+    assert nav_worlds._contact(contact, {})["person"] is None  # a family that names nobody
+    assert nav_worlds._contact({**contact, "dynamic": 5}, params)["person"] is None
 
 
 def fake_rows():

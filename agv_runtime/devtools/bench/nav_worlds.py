@@ -77,8 +77,7 @@ def row(world, cfg, planner: str, res, wall_s: float) -> dict:
         "family": world.family, "seed": world.seed, "world": world.name, "split": split_of(world.seed),
         "planner": planner, "ok": ok, "end": ex["end"], "failure_reason": ex.get("failure_reason", ""),
         "collision": bool(s.collision), "collision_moving": ex.get("collision_moving"),
-        "contact": None if contact is None else {k: contact.get(k) for k in ("t", "true_v", "cmd_v", "hit", "moving",
-                                                                          "bearing", "from_behind")},
+        "contact": None if contact is None else _contact(contact, world.params),
         "time_s": round(s.time_s, 2), "optimal_s": round(optimal, 2),
         "time_ratio": round(s.time_s / optimal, 3) if ok and optimal > 0 else None,
         "time_limit_s": world.time_limit, "path_m": round(s.path_length_m, 2),
@@ -87,6 +86,17 @@ def row(world, cfg, planner: str, res, wall_s: float) -> dict:
         "attempt": world.attempt, "params": {k: world.params[k] for k in keep if k in world.params},
         "wall_s": round(wall_s, 2),
     }
+
+
+def _contact(contact: dict, params: dict) -> dict:
+    """The contact's figures for a row; with a moving obstacle, its index in the world's moving
+    obstacles (``dynamic``) and, where the family names them (people), its behaviour (``person``)."""
+    out = {k: contact.get(k) for k in ("t", "true_v", "cmd_v", "hit", "moving", "bearing", "from_behind", "dynamic")}
+    kinds = params.get("people")
+    k = contact.get("dynamic", -1)
+    hit_person = contact.get("hit") == "dynamic" and isinstance(kinds, (list, tuple)) and 0 <= k < len(kinds)
+    out["person"] = kinds[k] if hit_person else None
+    return out
 
 
 def tasks_for(families, count: int, seed: int, planners, baseline_worlds: int | None, config, overrides,

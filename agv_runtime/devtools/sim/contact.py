@@ -6,10 +6,11 @@ obstacle. Otherwise it is **robot-stationary**: the obstacle (a person who does 
 robot) walked into a robot standing still. Turning in place counts as stationary: the robot is
 a disk, and a disk turning about its centre sweeps no new floor, so it cannot cause a contact.
 Both speeds and the wheel speeds are recorded, so the split can be re-judged. A contact with a
-moving obstacle also records its **bearing** from the robot (robot frame, REP-103: 0 ahead, + to
-the left); one beyond :data:`REAR_BEARING` came from the blind sector behind the LMS111 (a
-270-degree field of view facing forward), where no scan sees who walks up. Units: m/s, rad/s,
-radians, seconds (simulated), metres (map frame).
+moving obstacle also records which one it was (its index in the world's moving obstacles) and
+its **bearing** from the robot (robot frame, REP-103: 0 ahead, + to the left); one beyond
+:data:`REAR_BEARING` came from the blind sector behind the LMS111 (a 270-degree field of view
+facing forward), where no scan sees who walks up. Units: m/s, rad/s, radians, seconds
+(simulated), metres (map frame).
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ class ContactInfo:
     cmd_wheels: tuple[float, float]
     hit: str
     bearing: float = math.nan
+    dynamic: int = -1  # index in the world's moving obstacles of the nearest one (-1: none)
 
     @property
     def moving(self) -> bool:
@@ -66,16 +68,18 @@ def body_speeds(left: float, right: float, wheel_radius: float, track_width: flo
     return (0.5 * wheel_radius * (left + right), wheel_radius * (right - left) / track_width)
 
 
-def dynamic_bearing(world, x: float, y: float, theta: float, t: float) -> float:
+def nearest_dynamic(world, x: float, y: float, theta: float, t: float) -> tuple[float, int]:
     """Bearing (rad, robot frame at (x, y, theta), in [-pi, pi]) of the centre of the moving
-    obstacle whose disk is nearest at time ``t`` (s); nan when the world has none."""
+    obstacle whose disk is nearest at time ``t`` (s), and its index in the world's moving
+    obstacles; (nan, -1) when the world has none."""
     pos = world.dynamic_positions(np.array([float(t)]))[0]
     if pos.shape[0] == 0:
-        return math.nan
+        return math.nan, -1
     gap = np.hypot(pos[:, 0] - x, pos[:, 1] - y) - world.dynamic_radii()
-    px, py = pos[int(np.argmin(gap))]
+    k = int(np.argmin(gap))
+    px, py = pos[k]
     a = math.atan2(py - y, px - x) - theta
-    return math.atan2(math.sin(a), math.cos(a))
+    return math.atan2(math.sin(a), math.cos(a)), k
 
 
 def hit_kind(field_, xy, t: float) -> str:

@@ -18,7 +18,7 @@ from typing import Optional, Protocol
 import numpy as np
 
 from agv_runtime.devtools.sim.collision import ClearanceField, check_motion
-from agv_runtime.devtools.sim.contact import ContactInfo, body_speeds, dynamic_bearing, hit_kind
+from agv_runtime.devtools.sim.contact import ContactInfo, body_speeds, hit_kind, nearest_dynamic
 from agv_runtime.devtools.sim.odometry_noise import OdometryCorruptor, OdometryNoiseParams
 from agv_runtime.devtools.sim.raycast import LidarModel, simulate_scan
 from agv_runtime.devtools.sim.robot import DriveGeometry, RobotState, body_to_wheels, step_robot
@@ -92,7 +92,7 @@ class _Plant:
         if first.collided:
             self.contact_info = ContactInfo(0.0, start.x, start.y, 0.0, 0.0, (0.0, 0.0), 0.0, 0.0, (0.0, 0.0),
                                             hit_kind(self.field, (start.x, start.y), 0.0),
-                                            dynamic_bearing(world, start.x, start.y, start.theta, 0.0))
+                                            *nearest_dynamic(world, start.x, start.y, start.theta, 0.0))
         self.track = [np.array([[0.0, start.x, start.y, start.theta]])]
         self.path_len = 0.0
 
@@ -122,13 +122,14 @@ class _Plant:
             tv, tw = body_speeds(wl, wr, drive.wheel_radius, drive.track_width)
             if command is None:
                 command = VelocityCommand(*body_speeds(left, right, drive.wheel_radius, drive.track_width))
+            bearing, which = nearest_dynamic(self.world, float(c[0]), float(c[1]), float(c[2]),
+                                             float(chk.first_contact_time))
             self.contact_info = ContactInfo(
                 t=float(chk.first_contact_time), x=float(c[0]), y=float(c[1]), true_v=tv, true_omega=tw,
                 true_wheels=(wl, wr), cmd_v=float(command.v), cmd_omega=float(command.omega),
                 cmd_wheels=(float(left), float(right)), hit=hit_kind(self.field, (float(c[0]), float(c[1])),
                                                                      float(chk.first_contact_time)),
-                bearing=dynamic_bearing(self.world, float(c[0]), float(c[1]), float(c[2]),
-                                        float(chk.first_contact_time)))
+                bearing=bearing, dynamic=which)
 
 
 def run_fast(world: World, start: Pose2D, goals: Sequence[tuple[float, float]], controller: Controller,
