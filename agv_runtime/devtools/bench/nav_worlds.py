@@ -94,8 +94,9 @@ def _contact(contact: dict, params: dict) -> dict:
     out = {k: contact.get(k) for k in ("t", "true_v", "cmd_v", "hit", "moving", "bearing", "from_behind", "dynamic")}
     kinds = params.get("people")
     k = contact.get("dynamic", -1)
-    hit_person = contact.get("hit") == "dynamic" and isinstance(kinds, (list, tuple)) and 0 <= k < len(kinds)
-    out["person"] = kinds[k] if hit_person else None
+    out["person"] = None
+    if contact.get("hit") == "dynamic" and isinstance(kinds, (list, tuple)) and 0 <= k < len(kinds):
+        out["person"] = kinds[k]
     return out
 
 
