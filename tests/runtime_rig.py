@@ -51,7 +51,11 @@ class AppRig:
         self.can_bus = can_bus  # None, or channel -> the app's open python-can bus (e.g. a FlakyBus)
         self.sets = list(sets)
         self.env = env or {}
-        self.source = source or room_profile(left=2.0, right=2.0, front=6.0, back=1.5)
+        # The mock's room moves with the robot, so a front wall inside planner.memory.mark_range
+        # (8 m) would be remembered ever nearer the start and wall the goal off: replans then
+        # fail or succeed by timing. Beyond that range it never marks; the side walls make a
+        # corridor along the route to every test's goal (y = 8 m).
+        self.source = source or room_profile(left=2.0, right=2.0, front=12.0, back=1.5)
         self.reports = []
 
     async def __aenter__(self) -> AppRig:

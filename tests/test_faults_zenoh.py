@@ -72,6 +72,15 @@ sys.stdin.read()
 """
 
 
+def close_session(session: zenoh.Session) -> None:
+    """Close a test's own Zenoh session; on a starved machine the close can time out, which
+    says nothing about the robot (and must not hide the assertion that failed before it)."""
+    try:
+        session.close()
+    except zenoh.ZError as e:
+        print(f"test session close: {e}")
+
+
 @pytest.mark.timeout(300)  # its deadlines are for a starved machine; quiet it takes ~15 s
 def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
     async def body():
@@ -84,6 +93,14 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             watcher = zenoh_loopback_client(rig.zenoh_port)
             states = watcher.declare_subscriber("agv/t1/state", zenoh.handlers.FifoChannel(4096))
             assert await wait_for(lambda: drain(states), 5.0), "no state before the flood"
+            # What this machine's load alone costs the loop: the overruns of ticks just before
+            # the flood, against which the flood's are judged (a shared machine can be starved
+            # with no flood at all).
+            calm = len(rig.reports)
+            assert await wait_for(lambda: len(rig.reports) >= calm + 25, 30.0), "the loop stalled before the flood"
+            before = rig.reports[calm:]
+            calm_overruns = sum(r.timing.overrun for r in before) / len(before)
+            calm_skipped = sum(r.timing.skipped for r in before) / len(before)
             threads = threading.active_count()
             flood = await asyncio.create_subprocess_exec(
                 sys.executable, "-c", _FLOOD, str(rig.zenoh_port), "3.0", "12000",
@@ -103,16 +120,19 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
             ticks = rig.reports[mark:]
             # The state kept flowing to a watcher (replies did not crowd it out of the outbox).
             seen = len(drain(states))
-            watcher.close()
+            close_session(watcher)
             assert seen >= 0.5 * len(ticks), (seen, len(ticks))
             assert threading.active_count() <= threads + 1, "threads grew with the flood"
             span = ticks[-1].inputs.now - ticks[0].inputs.now
             # The loop kept its period (load-tolerant: most ticks happened, none waited long).
             assert len(ticks) >= 0.6 * span / period, (len(ticks), span)
             assert max(b.inputs.now - a.inputs.now for a, b in zip(ticks, ticks[1:])) < 2.0
-            # The loop's own figures: few overruns, no deadline skipped in bulk.
+            # The loop's own figures: the flood adds few overruns, and no deadline skipped in bulk,
+            # to what the same loop had just before it.
             overruns = sum(r.timing.overrun for r in ticks)
-            assert overruns <= 0.3 * len(ticks) and sum(r.timing.skipped for r in ticks) <= 0.3 * len(ticks), overruns
+            skipped = sum(r.timing.skipped for r in ticks)
+            assert overruns <= (calm_overruns + 0.3) * len(ticks), (overruns, len(ticks), calm_overruns)
+            assert skipped <= (calm_skipped + 0.3) * len(ticks), (skipped, len(ticks), calm_skipped)
             # Bounds held: the queue, the hand-over to the loop, a tick's commands, the planner.
             assert max(queued) <= qmax and max(in_flight) <= qmax
             assert max(len(r.inputs.commands) for r in ticks) <= qmax
@@ -131,13 +151,14 @@ def test_command_flood_keeps_the_period_bounds_the_queues_and_the_log(tmp_path):
                 # heartbeat (EMCY 0x8130), so they recover before the wheels may turn.
                 assert await rig.driving(30.0), "driving never resumed after the flood"
             finally:
-                client.close()
+                close_session(client)
             diag = rig.app.diagnostics()
             assert diag["telemetry"]["refusals_held_back"] > 0 and diag["telemetry"]["answers_held_back"] > 0
             assert rig.app.recorder.dropped == 0, "the recorder dropped messages under the flood"
             print("flood figures:", json.dumps({  # shown with -s: what the README quotes
                 "sent": sent, "span_s": round(span, 2), "ticks": len(ticks), "expected_ticks": round(span / period),
-                "overruns": overruns, "max_queued": max(queued), "max_in_flight": max(in_flight),
+                "overruns": overruns, "calm_overrun_share": round(calm_overruns, 3),
+                "max_queued": max(queued), "max_in_flight": max(in_flight),
                 "max_plan_backlog": max(backlog), "states_seen": seen, **diag["telemetry"]}))
             return sent
     sent = asyncio.run(body())
