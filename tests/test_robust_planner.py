@@ -3,6 +3,8 @@ recoveries with a budget and a failed goal with its reason, determinism."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from agv_runtime.config import load_config
@@ -196,3 +198,26 @@ def test_a_walkway_along_the_path_is_no_reason_to_detour():
     lay = RobustLayer(grid, c, ObstacleMemory(grid, c.planner.memory))
     lay.new_plan(_line([(1.0, 3.0), (9.0, 3.0)]), new_goal=True, t=0.0)
     assert not any(lay._walkway_detour(True, along, 8.0, float(t)) for t in np.arange(0.0, 12.0, 0.5))
+
+
+def test_near_the_goal_the_speed_lets_the_tightest_arc_reach_it():
+    from agv_runtime.planning.robust import GOAL_ARC_SLACK, RobustLayer
+
+    occ = np.zeros((int(6 / RES), int(10 / RES)), dtype=np.int8)
+    grid = GridMap(occ, RES, 0.0, 0.0, name="hall")
+    c = cfg()
+    lay = RobustLayer(grid, c)
+    lay.new_plan(_line([(1.0, 3.0), (5.0, 3.0)]), new_goal=True, t=0.0)
+    w = c.robot.omega_max
+    # Straight ahead, or farther than 1.5 m: no cap.
+    assert lay._goal_arc_speed(Pose2D(4.0, 3.0, 0.0), 1.0) == math.inf
+    assert lay._goal_arc_speed(Pose2D(1.0, 4.0, 0.0), 4.1) == math.inf
+    # Beside the robot, 0.5 m to its left: the arc through it has radius 0.25 m.
+    assert math.isclose(lay._goal_arc_speed(Pose2D(5.0, 2.5, 1e-6), 0.5),
+                        GOAL_ARC_SLACK * w * 0.25, rel_tol=1e-6)
+    # Behind it: turn first.
+    assert lay._goal_arc_speed(Pose2D(5.5, 3.0, 0.0), 0.5) == 0.0
+    # At 0.5 m/s and omega_max the robot circles with radius 0.5 / w; a goal 0.6 m to the side
+    # and 0.3 m ahead lies inside that circle when w < 1.33: the cap is below the speed.
+    cap = lay._goal_arc_speed(Pose2D(4.7, 2.4, 0.0), math.hypot(0.3, 0.6))
+    assert cap < 0.5 and math.isclose(cap, GOAL_ARC_SLACK * w * (0.09 + 0.36) / 1.2, rel_tol=1e-6)

@@ -26,6 +26,7 @@ from typing import Any, Optional
 
 import numpy as np
 from numba import njit
+from scipy.ndimage import minimum_filter1d
 from scipy.spatial import cKDTree
 
 from agv_runtime.planning.grid_map import GridMap
@@ -33,6 +34,7 @@ from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelect
 from agv_runtime.planning.obstacle_memory import points_within
 from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
 from agv_runtime.planning.velocity import goal_braking_speed
+from agv_runtime.planning.walker_bands import WalkerBands, choose_band_lane, near_corner
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 _EMPTY = np.zeros((0, 2), dtype=np.float64)
@@ -60,6 +62,28 @@ LANE_GAP_HYSTERESIS = 0.1  # m: with no lane clear, a lane this much farther fro
 WALKWAY_CHECK_AHEAD = 3.0  # m of path ahead checked for walkways that a waiting robot would cross
 WALKWAY_REPLAN = "walkway"  # the replan reason of a detour around a walkway
 LANE_SIDE_HYSTERESIS = 0.3  # m: ... and a lane on the other side of the path, this much farther
+LANE_CHECK_STEP = 0.2  # m: spacing of the path points a lane is checked at
+LANE_GOAL_CLEAR = 2.0  # m: this near the goal along the path, the robot leaves its lane for the path
+LANE_SMOOTH = 1.0  # m: the path's course is averaged this far each way for the lanes' normals
+CENTRE_REACH = 3.0  # m: free space is looked for this far each side of the path (lanes, centre line)
+CENTRE_WINDOW = 1.0  # m: a wall's nearest point within this along the path counts (doorways are no room)
+GOAL_ARC_RANGE = 1.5  # m: within this of the goal, the speed is capped so the tightest arc reaches it
+GOAL_ARC_SLACK = 0.8  # of omega_max: the arc to the goal leaves this much turn rate to spare
+
+
+def _smooth_normals(base: np.ndarray, half: int) -> np.ndarray:
+    """Unit left normals (N, 2) of the polyline ``base`` from its tangents averaged over
+    ``half`` points each way."""
+    tang = np.gradient(base, axis=0) if base.shape[0] > 1 else np.array([[1.0, 0.0]])
+    norm = np.hypot(tang[:, 0], tang[:, 1])
+    tang = tang / np.maximum(norm, 1e-12)[:, None]
+    c = np.cumsum(np.vstack([np.zeros((1, 2)), tang]), axis=0)
+    idx = np.arange(base.shape[0])
+    lo, hi = np.maximum(idx - half, 0), np.minimum(idx + half + 1, base.shape[0])
+    avg = c[hi] - c[lo]
+    n = np.hypot(avg[:, 0], avg[:, 1])
+    avg = np.where(n[:, None] > 1e-9, avg / np.maximum(n, 1e-12)[:, None], tang)
+    return np.stack([-avg[:, 1], avg[:, 0]], axis=1)
 
 
 def _along_path(people: np.ndarray, base: np.ndarray, normals: np.ndarray) -> np.ndarray:
@@ -330,6 +354,13 @@ class RobustLayer:
         # Since when (s) the path has crossed a walkway, and the path then left to drive (m).
         self._walkway_wait_since: Optional[tuple[float, float]] = None
         self._lane_since = -math.inf
+        self._lane_start = 0.0  # bands: the robot's lateral offset (m) now, where the lane's ramp starts
+        # bands: the free space's centre line, as offsets (m, + left) from the path points ahead,
+        # one per lane check point (LANE_CHECK_STEP apart); lanes are offsets from it.
+        self._centre = np.zeros(0)
+        self._lane_normals = np.zeros((0, 2))
+        self._walls = grid.obstacle_mask(cfg.planner.global_.unknown_is_obstacle)
+        self._bands = WalkerBands(cfg.planner.motion.lane_memory)
         # Where the last replan was asked from, and where the installed plan was: the memory
         # cells near that spot were left out of the plan (KEEP_CLEAR), so they are left out of
         # the path's block check too (else a plan is "blocked" by what it was told to ignore,
@@ -353,6 +384,7 @@ class RobustLayer:
             self._blocked.clear()
             self._held.clear()
             self._trail.clear()
+            self._bands.clear()
             self._failed = ""
         else:
             self.recovery.new_plan(remaining)
@@ -396,10 +428,11 @@ class RobustLayer:
         points = self.static_points(scan, pose, perception.moving_beams)
         v_cap = goal_braking_speed(dist_goal, cfg.planner.local.goal_tolerance, cfg.robot.acc_max) \
             if cfg.planner.local.goal_braking else math.inf
+        v_cap = min(v_cap, self._goal_arc_speed(pose, dist_goal))
         self._choose_lane(pose, people, points, t)
         reference = self.path_ahead()
         if self.lane != 0.0:
-            reference = self._offset(reference, pose, self.lane)
+            reference = self._offset(reference, pose, self.lane, self._lane_start, self._centre, self._lane_normals)
         inputs = MotionInputs(pose, previous.v, previous.omega, points, people, reference,
                               carrot_distance, nominal, v_cap, nominal_weight=1.0 if self.lane == 0.0 else 0.0)
         yielding = self._last_choice is not None and people.shape[0] > 0 and (
@@ -425,6 +458,22 @@ class RobustLayer:
         return RobustOutcome(cmd, replan, motion, choice.admissible if choice else 0,
                              choice.people_ttc if choice else math.inf, rec.active.value if rec.active else "",
                              rec.reason, "", remaining)
+
+    def _goal_arc_speed(self, pose: Pose2D, dist_goal: float) -> float:
+        """Near the goal, the speed (m/s) at which an arc the robot can turn still runs through
+        it: a goal beside or behind the robot, inside its turning circle at speed, is reached by
+        turning first (at speed the robot would circle it, each arc missing it). inf: no cap."""
+        if dist_goal > GOAL_ARC_RANGE or self._path.shape[0] == 0:
+            return math.inf
+        dx, dy = float(self._path[-1, 0]) - pose.x, float(self._path[-1, 1]) - pose.y
+        c, sn = math.cos(pose.theta), math.sin(pose.theta)
+        fx, fy = c * dx + sn * dy, -sn * dx + c * dy  # the goal in the robot frame
+        if fx <= 0.0:
+            return 0.0
+        if abs(fy) < 1e-6:
+            return math.inf
+        radius = (fx * fx + fy * fy) / (2.0 * abs(fy))  # the circle through the goal, tangent to the heading
+        return GOAL_ARC_SLACK * float(self.cfg.robot.omega_max) * radius
 
     # ------------------------------------------------------------------ behaviours
     def _behaviour(self, rec: RecoveryStep, inputs: MotionInputs, pose: Pose2D,
@@ -646,6 +695,9 @@ class RobustLayer:
         if not offsets:
             self.lane = 0.0
             return
+        if mc.lane_mode == "bands":
+            self._choose_band_lane(pose, people, points, t)
+            return
         if people.shape[0] == 0:
             if t - self._lane_since >= mc.lane_hold:
                 self.lane = 0.0
@@ -695,6 +747,82 @@ class RobustLayer:
         self.lane = free[0]
         self._lane_since = t
 
+    def _choose_band_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float) -> None:
+        """``lane_mode: bands`` (see :mod:`~agv_runtime.planning.walker_bands`): remember who
+        walks along the path, and keep the lane clear of their bands; back on the path
+        ``lane_hold`` s after no band is left."""
+        mc = self.cfg.planner.motion
+        ahead = self._path_slice(mc.lane_lookahead)
+        if ahead.shape[0] < 2:
+            self.lane = 0.0
+            return
+        step = max(1, int(round(LANE_CHECK_STEP / max(self.grid.resolution, 1e-3))))
+        base = ahead[::step]
+        # Offsets are taken across the path's course smoothed over LANE_SMOOTH, and from the
+        # centre line of the free space, not from the path: a replan that jogs the path around
+        # someone's stamp would otherwise tilt and move every band and lane with it.
+        normals = _smooth_normals(base, max(1, int(round(LANE_SMOOTH / LANE_CHECK_STEP))))
+        self._lane_normals = normals
+        if people.shape[0]:
+            self._bands.remember(people[_along_path(people, base, normals)], t)
+        else:
+            self._bands.remember(people, t)  # forgets what is older than lane_memory
+        if len(self._bands) == 0 and self.lane == 0.0:
+            return  # nobody walks along the path, nor did lately (and the free space is not looked at)
+        self._centre = self._centre_line(base, normals)
+        to_goal = float(self._cum[-1] - self._cum[self._path_index]) if self._cum.size else math.inf
+        if near_corner(normals)[0] or to_goal < LANE_GOAL_CLEAR:
+            # At a turn the lanes, offsets of the path, would cut across its inside or run into
+            # its outside wall: the robot turns on the path and takes a lane again after it. And
+            # the goal is on the path (no person's route comes near it).
+            self.lane = 0.0
+            self._lane_since = t
+            return
+        bands = self._bands.bands(base, normals, t, self._centre)
+        if bands.shape[0] == 0:
+            if self.lane != 0.0 and t - self._lane_since >= mc.lane_hold:
+                self.lane = 0.0
+                self._lane_since = t
+            return
+        widest = max(abs(float(o)) for o in mc.lane_offsets)
+        n = int(math.floor(widest / mc.lane_step + 1e-9))
+        offsets = mc.lane_step * np.arange(-n, n + 1, dtype=np.float64)
+        # A person's own returns are no wall for a lane (the track's disk may not cover them all).
+        if points.shape[0] and people.shape[0]:
+            d = np.hypot(points[:, 0, None] - people[None, :, 0], points[:, 1, None] - people[None, :, 1])
+            points = points[(d > people[None, :, 4] + 0.3).all(axis=1)]
+        tree = cKDTree(points) if points.shape[0] else None
+        centre = self._centre[:, None]
+        static_ok = np.array([self._lane_clear_of_static(base + (o + centre) * normals, tree) for o in offsets])
+        robot_offset = float((np.array([pose.x, pose.y]) - base[0]) @ normals[0]) - float(self._centre[0])
+        choice = choose_band_lane(offsets, static_ok, bands, self.lane, robot_offset,
+                                  self.radius + mc.lane_clearance, LANE_GAP_HYSTERESIS)
+        if choice.offset != self.lane:
+            self.lane = choice.offset
+            self._lane_since = t
+        # The reference leads from where the robot is to its lane (from the path, it would pull
+        # a robot already in its lane back toward the walker's line).
+        self._lane_start = robot_offset + float(self._centre[0])
+
+    def _centre_line(self, base: np.ndarray, normals: np.ndarray) -> np.ndarray:
+        """(N,) offsets (m, + left) of the map's free-space centre from the path points ``base``:
+        half the difference of the free extents to each side along ``normals`` (each the nearest
+        wall within CENTRE_WINDOW along the path, at most CENTRE_REACH)."""
+        g = self.grid
+        steps = np.arange(1, int(CENTRE_REACH / g.resolution) + 1) * g.resolution
+        extents = []
+        for side in (1.0, -1.0):
+            pts = base[:, None, :] + side * steps[None, :, None] * normals[:, None, :]
+            i, j = g.world_to_cell(pts[..., 0], pts[..., 1])
+            inside = g.in_bounds(i, j)
+            wall = ~inside
+            wall[inside] = self._walls[j[inside], i[inside]]
+            first = np.where(wall.any(axis=1), np.argmax(wall, axis=1), steps.size - 1)
+            extents.append(minimum_filter1d(steps[first], size=2 * int(CENTRE_WINDOW / LANE_CHECK_STEP) + 1,
+                                            mode="nearest"))
+        centre: np.ndarray = 0.5 * (extents[0] - extents[1])
+        return centre
+
     def _lane_gap(self, lane: np.ndarray, offset: float, times: np.ndarray, people: np.ndarray,
                   tree: Optional[cKDTree]) -> float:
         """The smallest gap (m) between the robot driving the lane (points reached at ``times``
@@ -742,14 +870,27 @@ class RobustLayer:
         norm[norm == 0.0] = 1.0
         return np.stack([-tang[:, 1] / norm, tang[:, 0] / norm], axis=1)
 
-    def _offset(self, ahead: np.ndarray, pose: Pose2D, offset: float) -> np.ndarray:
+    def _offset(self, ahead: np.ndarray, pose: Pose2D, offset: float, start: float = 0.0,
+                centre: Optional[np.ndarray] = None, normals: Optional[np.ndarray] = None) -> np.ndarray:
         """The path points shifted ``offset`` (m, + left) along their normals, ramping in over the
-        first metre ahead of the robot so the reference does not jump sideways."""
+        first metre ahead of the robot from ``start`` (m, the robot's offset from the path; 0:
+        the path) so the reference does not jump sideways. ``centre`` (bands): the offset is
+        from the free space's centre line, given at the lane check points (LANE_CHECK_STEP)."""
         if ahead.shape[0] < 2 or offset == 0.0:
             return ahead
         seg = np.hypot(*np.diff(ahead, axis=0).T)
-        ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg)]) / 1.0, 0.0, 1.0)[:, None]
-        shifted: np.ndarray = ahead + offset * ramp * self._normals(ahead)
+        along = np.concatenate([[0.0], np.cumsum(seg)])
+        ramp = np.clip(along / 1.0, 0.0, 1.0)[:, None]
+        target = offset
+        at = LANE_CHECK_STEP * np.arange(centre.size) if centre is not None else None
+        if centre is not None and at is not None and centre.size:
+            target = offset + np.interp(along, at, centre)[:, None]
+        n = self._normals(ahead)
+        if normals is not None and at is not None and normals.shape[0] == at.size and at.size:
+            n = np.column_stack([np.interp(along, at, normals[:, 0]), np.interp(along, at, normals[:, 1])])
+            n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-9)[:, None]
+        lateral = start + (target - start) * ramp
+        shifted: np.ndarray = ahead + lateral * n
         return shifted
 
     # ------------------------------------------------------------------ world and path

@@ -11,6 +11,7 @@ radians, m/s.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Literal
 
 from agv_runtime.config.loader import ConfigError, spec
 
@@ -121,9 +122,21 @@ class MotionConfig:
         "the path pass (right first: people keep right); () = never leave the path for people",
     )
     lane_lookahead: float = spec(8.0, gt=0.0, doc="path length (m) over which a lane is checked against people")
-    lane_clearance: float = spec(0.25, ge=0.0, doc="clearance (m) a lane keeps from a person's predicted disk")
+    lane_clearance: float = spec(0.25, ge=0.0, doc="clearance (m) a lane keeps from a person's predicted disk (gaps) or band (bands)")
     lane_wall_clearance: float = spec(0.08, ge=0.0, doc="clearance (m) a lane keeps from map and memory obstacles")
     lane_hold: float = spec(1.5, ge=0.0, doc="a lane is kept at least this long (s) before going back")
+    lane_mode: Literal["bands", "gaps"] = spec(
+        "bands", doc="how a lane is judged: bands = against the lateral bands (line + body) of people who walk "
+        "along the path, seen now or within lane_memory, keeping one side per encounter; gaps = against their "
+        "constant-velocity predictions at the robot's arrival, in lane_offsets order"
+    )
+    lane_memory: float = spec(
+        20.0, ge=0.0, doc="bands: a walker's band is kept this long (s) after they were last seen (behind the robot "
+        "they are out of view and may overtake it on the same line)"
+    )
+    lane_step: float = spec(
+        0.1, gt=0.0, doc="bands: spacing (m) of the lanes tried, out to the largest of lane_offsets on each side"
+    )
 
     def validate(self) -> None:
         if self.carrot_max < self.carrot_min:
