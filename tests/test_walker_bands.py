@@ -160,3 +160,22 @@ def test_a_head_on_walker_with_a_noisy_track_gets_one_side_and_it_lasts_past_the
 def test_the_gaps_mode_is_still_selectable():
     c = cfg("planner.motion.lane_mode=gaps")
     assert c.planner.motion.lane_mode == "gaps"
+
+
+def test_only_tracks_confirmed_moving_leave_a_band():
+    from agv_runtime.planning.robust import RobustLayer
+
+    occ = np.zeros((int(6 / RES), int(30 / RES)), dtype=np.int8)
+    occ[: int(1.6 / RES), :] = 100
+    occ[int(4.4 / RES):, :] = 100
+    grid = GridMap(occ, RES, 0.0, 0.0, name="corridor")
+    c = cfg("planner.motion.lane_mode=bands")
+    pose = Pose2D(2.0, 3.0, 0.0)
+    row = np.array([_row(8.0, 3.1, -0.6, 0.0, r=0.25)])  # a post in clutter, tracked as walking at us
+    for moving, lane_taken in ((np.array([False]), False), (np.array([True]), True)):
+        lay = RobustLayer(grid, c)
+        lay.new_plan(_line([(2.0, 3.0), (29.0, 3.0)]), new_goal=True, t=0.0)
+        for k in range(10):
+            lay._choose_lane(pose, row, np.zeros((0, 2)), 0.1 * k, moving)
+        assert (lay.lane != 0.0) == lane_taken
+        assert (len(lay._bands) > 0) == lane_taken

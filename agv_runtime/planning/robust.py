@@ -429,7 +429,7 @@ class RobustLayer:
         v_cap = goal_braking_speed(dist_goal, cfg.planner.local.goal_tolerance, cfg.robot.acc_max) \
             if cfg.planner.local.goal_braking else math.inf
         v_cap = min(v_cap, self._goal_arc_speed(pose, dist_goal))
-        self._choose_lane(pose, people, points, t)
+        self._choose_lane(pose, people, points, t, perception.moving)
         reference = self.path_ahead()
         if self.lane != 0.0:
             reference = self._offset(reference, pose, self.lane, self._lane_start, self._centre, self._lane_normals)
@@ -686,7 +686,8 @@ class RobustLayer:
                               t + self.rcfg.block_time))
 
     # ------------------------------------------------------------------ lanes for people
-    def _choose_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float) -> None:
+    def _choose_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float,
+                     moving: Optional[np.ndarray] = None) -> None:
         """Pick the lateral offset of the reference (``planner.motion.lane_offsets``, in order)
         whose lane no moving person is predicted to cross near the robot, and that stays clear of
         the map and the memory; keep a lane ``lane_hold`` s before going back."""
@@ -696,7 +697,7 @@ class RobustLayer:
             self.lane = 0.0
             return
         if mc.lane_mode == "bands":
-            self._choose_band_lane(pose, people, points, t)
+            self._choose_band_lane(pose, people, points, t, moving)
             return
         if people.shape[0] == 0:
             if t - self._lane_since >= mc.lane_hold:
@@ -747,10 +748,13 @@ class RobustLayer:
         self.lane = free[0]
         self._lane_since = t
 
-    def _choose_band_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float) -> None:
+    def _choose_band_lane(self, pose: Pose2D, people: np.ndarray, points: np.ndarray, t: float,
+                          moving: Optional[np.ndarray] = None) -> None:
         """``lane_mode: bands`` (see :mod:`~agv_runtime.planning.walker_bands`): remember who
         walks along the path, and keep the lane clear of their bands; back on the path
-        ``lane_hold`` s after no band is left."""
+        ``lane_hold`` s after no band is left. ``moving`` (bool per people row, None: all): only
+        tracks the tracker has confirmed moving leave a band (a false track on a post in
+        clutter would send the robot into a lane for lane_memory s)."""
         mc = self.cfg.planner.motion
         ahead = self._path_slice(mc.lane_lookahead)
         if ahead.shape[0] < 2:
@@ -763,10 +767,11 @@ class RobustLayer:
         # someone's stamp would otherwise tilt and move every band and lane with it.
         normals = _smooth_normals(base, max(1, int(round(LANE_SMOOTH / LANE_CHECK_STEP))))
         self._lane_normals = normals
-        if people.shape[0]:
-            self._bands.remember(people[_along_path(people, base, normals)], t)
+        walkers = people if moving is None or moving.shape[0] != people.shape[0] else people[moving]
+        if walkers.shape[0]:
+            self._bands.remember(walkers[_along_path(walkers, base, normals)], t)
         else:
-            self._bands.remember(people, t)  # forgets what is older than lane_memory
+            self._bands.remember(walkers, t)  # forgets what is older than lane_memory
         if len(self._bands) == 0 and self.lane == 0.0:
             return  # nobody walks along the path, nor did lately (and the free space is not looked at)
         self._centre = self._centre_line(base, normals)
@@ -791,9 +796,8 @@ class RobustLayer:
         if points.shape[0] and people.shape[0]:
             d = np.hypot(points[:, 0, None] - people[None, :, 0], points[:, 1, None] - people[None, :, 1])
             points = points[(d > people[None, :, 4] + 0.3).all(axis=1)]
-        tree = cKDTree(points) if points.shape[0] else None
-        centre = self._centre[:, None]
-        static_ok = np.array([self._lane_clear_of_static(base + (o + centre) * normals, tree) for o in offsets])
+        lanes = base[None, :, :] + (offsets[:, None, None] + self._centre[None, :, None]) * normals[None, :, :]
+        static_ok = self._lanes_clear_of_static(lanes, points)
         robot_offset = float((np.array([pose.x, pose.y]) - base[0]) @ normals[0]) - float(self._centre[0])
         choice = choose_band_lane(offsets, static_ok, bands, self.lane, robot_offset,
                                   self.radius + mc.lane_clearance, LANE_GAP_HYSTERESIS)
@@ -844,6 +848,28 @@ class RobustLayer:
             dw = _point_segment_distance(lane, people[walk, 5:7], people[walk, 7:9])
             d[:, walk] = np.minimum(d[:, walk], dw - people[walk, 4][None, :] - people[walk, 9][None, :])
         return float(d.min()) - self.radius if d.size else math.inf
+
+    def _lanes_clear_of_static(self, lanes: np.ndarray, points: np.ndarray) -> np.ndarray:
+        """(L,) bool: which of the lanes (L, N, 2) keep ``lane_wall_clearance`` beyond the robot's
+        radius from the map (its C-space distances) and from the static ``points`` (P, 2)."""
+        need = self.radius + self.cfg.planner.motion.lane_wall_clearance
+        flat = lanes.reshape(-1, 2)
+        ok = np.ones(flat.shape[0], dtype=bool)
+        rm = self.risk_map
+        if rm is not None:
+            g = self.grid
+            i, j = g.world_to_cell(flat[:, 0], flat[:, 1])
+            inside = g.in_bounds(i, j)
+            ok &= inside
+            ok[inside] = rm.distance[j[inside], i[inside]] * g.resolution >= need - self.radius
+        if points.shape[0]:
+            lo, hi = flat.min(axis=0) - need, flat.max(axis=0) + need
+            near = points[((points >= lo) & (points <= hi)).all(axis=1)]
+            if near.shape[0]:
+                d, _ = cKDTree(near).query(flat, distance_upper_bound=need)
+                ok &= ~np.isfinite(d)
+        out: np.ndarray = ok.reshape(lanes.shape[:2]).all(axis=1)
+        return out
 
     def _lane_clear_of_static(self, lane: np.ndarray, tree: Optional[cKDTree]) -> bool:
         need = self.radius + self.cfg.planner.motion.lane_wall_clearance
