@@ -867,8 +867,8 @@ class RobustLayer:
             near = points[((points >= lo) & (points <= hi)).all(axis=1)]
             if near.shape[0]:
                 d, _ = cKDTree(near).query(flat, distance_upper_bound=need)
-                ok &= ~np.isfinite(d)
-        out: np.ndarray = ok.reshape(lanes.shape[:2]).all(axis=1)
+                ok &= ~np.isfinite(np.asarray(d))
+        out = np.asarray(ok.reshape(lanes.shape[:2]).all(axis=1), dtype=bool)
         return out
 
     def _lane_clear_of_static(self, lane: np.ndarray, tree: Optional[cKDTree]) -> bool:
