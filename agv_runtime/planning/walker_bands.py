@@ -1,7 +1,9 @@
 """Bands of people who walk along the path, and the lane that keeps out of them (robust profile).
 
 A person who walks along the robot's path (toward it or the same way) keeps to a line: their
-band is the lateral interval (m, + = left of the path) that line and their body cover. The lane
+band is the lateral interval that line and their body cover (m, + = left, across the path's
+course; :class:`~agv_runtime.planning.robust.RobustLayer` measures it from the free space's
+centre line, so a replan that jogs the path does not move it). The lane
 the robot takes to let them pass is judged against these bands only, never against where a
 constant-velocity prediction puts them at the robot's arrival: a track's sideways velocity is
 cluster noise of a few tenths of a m/s, and carried over the seconds to a lane point it flips
@@ -163,8 +165,8 @@ def choose_band_lane(offsets: np.ndarray, static_ok: np.ndarray, bands: np.ndarr
 
 
 def near_corner(normals: np.ndarray) -> np.ndarray:
-    """(N,) bool: the path (left ``normals`` of its points, about 0.2 m apart) turns by more than
-    CORNER_ANGLE within CORNER_REACH of the point, either way along it."""
+    """(N,) bool: the path (left ``normals`` of its points, 0.2 m apart: the lane check step)
+    turns by more than CORNER_ANGLE within CORNER_REACH of the point, either way along it."""
     heading = np.unwrap(np.arctan2(-normals[:, 0], normals[:, 1]))
     n = heading.shape[0]
     w = max(1, int(round(CORNER_REACH / 0.2)))
