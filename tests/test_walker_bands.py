@@ -22,6 +22,14 @@ def _row(x, y, vx, vy, r=0.25, walkway=None, hw=0.05, speed=1.0):
     return [x, y, vx, vy, r, ax, ay, bx, by, hw, speed]
 
 
+def _corridor() -> GridMap:
+    """A corridor 2.8 m wide along x (walls at y = 1.6 and 4.4), 30 m long."""
+    occ = np.zeros((int(6 / RES), int(30 / RES)), dtype=np.int8)
+    occ[: int(1.6 / RES), :] = 100
+    occ[int(4.4 / RES):, :] = 100
+    return GridMap(occ, RES, 0.0, 0.0, name="corridor")
+
+
 def _straight(n=41, step=0.2):
     base = np.column_stack([1.0 + step * np.arange(n), np.full(n, 3.0)])
     return base, np.tile([0.0, 1.0], (n, 1))
@@ -126,11 +134,7 @@ def test_no_band_at_a_turn_of_the_path():
 def test_a_head_on_walker_with_a_noisy_track_gets_one_side_and_it_lasts_past_them():
     from agv_runtime.planning.robust import RobustLayer
 
-    # A corridor 2.8 m wide along x (walls at y = 1.6 and 4.4), the path along its centre line.
-    occ = np.zeros((int(6 / RES), int(30 / RES)), dtype=np.int8)
-    occ[: int(1.6 / RES), :] = 100
-    occ[int(4.4 / RES):, :] = 100
-    grid = GridMap(occ, RES, 0.0, 0.0, name="corridor")
+    grid = _corridor()  # the path along its centre line
     c = cfg("planner.motion.lane_mode=bands")
     lay = RobustLayer(grid, c)
     lay.new_plan(_line([(2.0, 3.0), (29.0, 3.0)]), new_goal=True, t=0.0)
@@ -165,10 +169,7 @@ def test_the_gaps_mode_is_still_selectable():
 def test_only_tracks_confirmed_moving_leave_a_band():
     from agv_runtime.planning.robust import RobustLayer
 
-    occ = np.zeros((int(6 / RES), int(30 / RES)), dtype=np.int8)
-    occ[: int(1.6 / RES), :] = 100
-    occ[int(4.4 / RES):, :] = 100
-    grid = GridMap(occ, RES, 0.0, 0.0, name="corridor")
+    grid = _corridor()
     c = cfg("planner.motion.lane_mode=bands")
     pose = Pose2D(2.0, 3.0, 0.0)
     row = np.array([_row(8.0, 3.1, -0.6, 0.0, r=0.25)])  # a post in clutter, tracked as walking at us

@@ -34,7 +34,7 @@ from agv_runtime.planning.motion import MotionChoice, MotionInputs, MotionSelect
 from agv_runtime.planning.obstacle_memory import points_within
 from agv_runtime.planning.recovery import Recovery, RecoveryManager, RecoveryStep
 from agv_runtime.planning.velocity import goal_braking_speed
-from agv_runtime.planning.walker_bands import WalkerBands, choose_band_lane, near_corner
+from agv_runtime.planning.walker_bands import LANE_SPACING, WalkerBands, choose_band_lane, near_corner
 from agv_runtime.types import STOP, Pose2D, Scan, VelocityCommand
 
 _EMPTY = np.zeros((0, 2), dtype=np.float64)
@@ -62,7 +62,7 @@ LANE_GAP_HYSTERESIS = 0.1  # m: with no lane clear, a lane this much farther fro
 WALKWAY_CHECK_AHEAD = 3.0  # m of path ahead checked for walkways that a waiting robot would cross
 WALKWAY_REPLAN = "walkway"  # the replan reason of a detour around a walkway
 LANE_SIDE_HYSTERESIS = 0.3  # m: ... and a lane on the other side of the path, this much farther
-LANE_CHECK_STEP = 0.2  # m: spacing of the path points a lane is checked at
+LANE_CHECK_STEP = LANE_SPACING  # m: spacing of the path points a lane is checked at
 LANE_GOAL_CLEAR = 2.0  # m: this near the goal along the path, the robot leaves its lane for the path
 LANE_SMOOTH = 1.0  # m: the path's course is averaged this far each way for the lanes' normals
 CENTRE_REACH = 3.0  # m: free space is looked for this far each side of the path (lanes, centre line)
@@ -719,8 +719,10 @@ class RobustLayer:
         seg = np.hypot(*np.diff(np.vstack([[pose.x, pose.y], base]), axis=0).T)
         times = np.cumsum(seg) / max(0.8 * self.cfg.robot.v_max, 1e-3)
         ramp = np.clip(np.concatenate([[0.0], np.cumsum(seg[1:])]) / 1.0, 0.0, 1.0)[:, None]
-        tree = cKDTree(points) if points.shape[0] else None
-        gaps = {o: self._lane_gap(base + o * ramp * normals, o, times, people, tree) for o in offsets}
+        lanes = base[None, :, :] + np.array(offsets)[:, None, None] * ramp[None, :, :] * normals[None, :, :]
+        clear = self._lanes_clear_of_static(lanes, points)
+        gaps = {o: self._lane_gap(lanes[k], o == 0.0 or bool(clear[k]), times, people)
+                for k, o in enumerate(offsets)}
         free = [o for o in offsets if gaps[o] >= mc.lane_clearance]
         if not free:
             # No lane is clear: the one that keeps farthest from people, when it is clearly
@@ -776,14 +778,15 @@ class RobustLayer:
             return  # nobody walks along the path, nor did lately (and the free space is not looked at)
         self._centre = self._centre_line(base, normals)
         to_goal = float(self._cum[-1] - self._cum[self._path_index]) if self._cum.size else math.inf
-        if near_corner(normals)[0] or to_goal < LANE_GOAL_CLEAR:
+        corner = near_corner(normals, LANE_CHECK_STEP)
+        if corner[0] or to_goal < LANE_GOAL_CLEAR:
             # At a turn the lanes, offsets of the path, would cut across its inside or run into
             # its outside wall: the robot turns on the path and takes a lane again after it. And
             # the goal is on the path (no person's route comes near it).
             self.lane = 0.0
             self._lane_since = t
             return
-        bands = self._bands.bands(base, normals, t, self._centre)
+        bands = self._bands.bands(base, normals, t, self._centre, corner)
         if bands.shape[0] == 0:
             if self.lane != 0.0 and t - self._lane_since >= mc.lane_hold:
                 self.lane = 0.0
@@ -827,13 +830,12 @@ class RobustLayer:
         centre: np.ndarray = 0.5 * (extents[0] - extents[1])
         return centre
 
-    def _lane_gap(self, lane: np.ndarray, offset: float, times: np.ndarray, people: np.ndarray,
-                  tree: Optional[cKDTree]) -> float:
+    def _lane_gap(self, lane: np.ndarray, static_clear: bool, times: np.ndarray, people: np.ndarray) -> float:
         """The smallest gap (m) between the robot driving the lane (points reached at ``times``
         s) and a person: their predicted disk then, where they will walk in the next
-        LANE_SWEEP_TIME s, and their walkway; -inf for a lane beside the path that does not stay
-        clear of the map and memory."""
-        if offset != 0.0 and not self._lane_clear_of_static(lane, tree):
+        LANE_SWEEP_TIME s, and their walkway; -inf for a lane that does not stay clear of the
+        map and memory (``static_clear``; the path itself always is)."""
+        if not static_clear:
             return -math.inf
         qx = people[:, 0][None, :] + people[:, 2][None, :] * times[:, None]
         qy = people[:, 1][None, :] + people[:, 3][None, :] * times[:, None]
@@ -871,23 +873,6 @@ class RobustLayer:
         out = np.asarray(ok.reshape(lanes.shape[:2]).all(axis=1), dtype=bool)
         return out
 
-    def _lane_clear_of_static(self, lane: np.ndarray, tree: Optional[cKDTree]) -> bool:
-        need = self.radius + self.cfg.planner.motion.lane_wall_clearance
-        rm = self.risk_map
-        if rm is not None:
-            g = self.grid
-            i, j = g.world_to_cell(lane[:, 0], lane[:, 1])
-            if not g.in_bounds(i, j).all():
-                return False
-            # distance: cells from the cell to the map's C-space (radius-inflated obstacles).
-            if (rm.distance[j, i] * g.resolution < need - self.radius).any():
-                return False
-        if tree is not None:
-            d, _ = tree.query(lane, distance_upper_bound=need)
-            if np.isfinite(d).any():
-                return False
-        return True
-
     @staticmethod
     def _normals(ahead: np.ndarray) -> np.ndarray:
         """Unit left normals (N, 2) of a polyline."""
@@ -907,14 +892,14 @@ class RobustLayer:
         seg = np.hypot(*np.diff(ahead, axis=0).T)
         along = np.concatenate([[0.0], np.cumsum(seg)])
         ramp = np.clip(along / 1.0, 0.0, 1.0)[:, None]
-        target = offset
-        at = LANE_CHECK_STEP * np.arange(centre.size) if centre is not None else None
-        if centre is not None and at is not None and centre.size:
-            target = offset + np.interp(along, at, centre)[:, None]
+        target: float | np.ndarray = offset
         n = self._normals(ahead)
-        if normals is not None and at is not None and normals.shape[0] == at.size and at.size:
-            n = np.column_stack([np.interp(along, at, normals[:, 0]), np.interp(along, at, normals[:, 1])])
-            n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-9)[:, None]
+        if centre is not None and centre.size:
+            at = LANE_CHECK_STEP * np.arange(centre.size)
+            target = offset + np.interp(along, at, centre)[:, None]
+            if normals is not None and normals.shape[0] == centre.size:
+                n = np.column_stack([np.interp(along, at, normals[:, 0]), np.interp(along, at, normals[:, 1])])
+                n /= np.maximum(np.hypot(n[:, 0], n[:, 1]), 1e-9)[:, None]
         lateral = start + (target - start) * ramp
         shifted: np.ndarray = ahead + lateral * n
         return shifted

@@ -39,6 +39,8 @@ CORNER_REACH = 1.5
 # m: a lane beyond a walker's line is taken only when the robot's side leaves less than the
 # lane clearance by this much (crossing in front of them is the larger risk).
 CROSS_SLACK = 0.15
+# m: the default spacing of the path points given to WalkerBands.bands (the planner's lane check step)
+LANE_SPACING = 0.2
 # m: a track without a walkway (just confirmed) gets this much on its radius for its wobble.
 TRACK_WOBBLE = 0.05
 
@@ -89,11 +91,14 @@ class WalkerBands:
                 rows.append(np.column_stack([np.full(w.shape[0], t), w[:, c], w[:, c + 1], reach[walk], speed[walk]]))
         self._samples = np.vstack([self._samples, *rows])
 
-    def bands(self, base: np.ndarray, normals: np.ndarray, t: float, centre: np.ndarray | None = None) -> np.ndarray:
+    def bands(self, base: np.ndarray, normals: np.ndarray, t: float, centre: np.ndarray | None = None,
+              corner: np.ndarray | None = None) -> np.ndarray:
         """(B, 2) bands [lateral offset, reach] (m) that matter to the path ``base`` (N, 2) ahead
         of the robot (``normals``: its unit left normals): samples beside it, or before or
         beyond it by no more than their walker can have walked since. ``centre`` (N,): offsets
-        are taken from these offsets of the path points (the free space's centre line)."""
+        are taken from these offsets of the path points (the free space's centre line).
+        ``corner`` (N,): :func:`near_corner` of the points, whose samples make no band (None:
+        worked out here, for points LANE_SPACING apart)."""
         s = self._samples
         if s.shape[0] == 0 or base.shape[0] < 2:
             return np.zeros((0, 2), dtype=np.float64)
@@ -113,7 +118,9 @@ class WalkerBands:
         outside = np.where(k == 0, np.maximum(-along, 0.0),
                            np.where(k == base.shape[0] - 1, np.maximum(along, 0.0), 0.0))
         reach_along = np.minimum(BAND_REACH_MIN + s[:, 4] * (t - s[:, 0]), BAND_REACH_MAX)
-        hit = (outside <= reach_along) & (np.abs(off) <= BAND_LATERAL_MAX) & ~near_corner(normals)[k]
+        if corner is None:
+            corner = near_corner(normals, LANE_SPACING)
+        hit = (outside <= reach_along) & (np.abs(off) <= BAND_LATERAL_MAX) & ~corner[k]
         out: np.ndarray = np.column_stack([off[hit], s[hit, 3]])
         return out
 
@@ -164,12 +171,12 @@ def choose_band_lane(offsets: np.ndarray, static_ok: np.ndarray, bands: np.ndarr
     return LaneChoice(float(offsets[j]), False, float(room[j]))
 
 
-def near_corner(normals: np.ndarray) -> np.ndarray:
-    """(N,) bool: the path (left ``normals`` of its points, 0.2 m apart: the lane check step)
-    turns by more than CORNER_ANGLE within CORNER_REACH of the point, either way along it."""
+def near_corner(normals: np.ndarray, spacing: float) -> np.ndarray:
+    """(N,) bool: the path (left ``normals`` of its points, ``spacing`` m apart) turns by more
+    than CORNER_ANGLE within CORNER_REACH of the point, either way along it."""
     heading = np.unwrap(np.arctan2(-normals[:, 0], normals[:, 1]))
     n = heading.shape[0]
-    w = max(1, int(round(CORNER_REACH / 0.2)))
+    w = max(1, int(round(CORNER_REACH / spacing)))
     out = np.zeros(n, dtype=bool)
     for d in range(1, w + 1):
         turn = np.abs(heading[d:] - heading[:-d]) > CORNER_ANGLE
